@@ -2,9 +2,10 @@
 
 Each part is timed with `time.process_time` around it (CPU seconds of this process, which a
 shared machine disturbs less than the wall clock), best of `--repeat` runs; microseconds per
-sample. The parts nest: `_nav_epoch` contains the EKF parts, `_emit`, `_pending_log` and
-`_displacement`; "run itself" is what is left of the total outside the epoch and the strapdown
-loop. The kernel switch (`WHEELINSD_KERNEL`) applies as in any run.
+sample. The parts nest: `_nav_epoch` contains the EKF parts, `epoch arrays` (the per-sample
+arrays: `epocharrays`, numpy or the compiled kernel), `_emit` and `_pending_log`; "run
+itself" is what is left of the total outside the epoch and the strapdown loop. The kernel
+switch (`WHEELINSD_KERNEL`) applies as in any run.
 
     python -m benchmarks.profile_core
     WHEELINSD_KERNEL=python python -m benchmarks.profile_core --duration 60
@@ -39,8 +40,9 @@ def _timed(key: str, f: Callable[..., Any]) -> Callable[..., Any]:
 
 def _instrument() -> None:
     core_module.propagate = _timed("strapdown loop", core_module.propagate)
-    core_module.sample_terms = _timed("sample_terms", core_module.sample_terms)
-    core_module.interval_sums = _timed("interval_sums", core_module.interval_sums)
+    core_module.epoch_arrays = _timed("epoch arrays", core_module.epoch_arrays)
+    core_module.epoch_arrays_compiled = _timed("epoch arrays",
+                                               core_module.epoch_arrays_compiled)
     for name, key in (("propagate", "covariance propagation"), ("update", "ekf.update"),
                       ("healthy", "ekf.healthy")):
         setattr(ekf.ErrorStateEKF, name, _timed(key, getattr(ekf.ErrorStateEKF, name)))

@@ -13,6 +13,7 @@ from wheelinsd.core import ekf, kernels
 from wheelinsd.core.attitude import dcm_from_quat
 from wheelinsd.core.config import FilterConfig
 from wheelinsd.core.core import FilterCore
+from wheelinsd.core.epocharrays import epoch_arrays, epoch_arrays_compiled
 from wheelinsd.core.mechanization import STATE_LEN, new_state, propagate
 from wheelinsd.errors import ConfigError
 from wheelinsd.sim import simulate
@@ -41,7 +42,7 @@ def _replay(samples: np.ndarray, heading: float, model: str, mode: str,
 
 
 @needs_numba
-@pytest.mark.parametrize("model", ["velocity", "displacement"])
+@pytest.mark.parametrize("model", ["velocity", "displacement", "contact"])
 def test_the_kernel_and_the_python_loop_give_the_same_trajectory(model, monkeypatch):
     samples, heading = _capture()
     fast = _replay(samples, heading, model, "numba", monkeypatch)
@@ -194,3 +195,89 @@ def test_sample_terms_are_c_c_diag_w_c_diag_f_row_major():
         assert np.array_equal(terms[i, 0:9], c[i].ravel())
         assert np.array_equal(terms[i, 9:18], (c[i] @ np.diag(w[i])).ravel())
         assert np.array_equal(terms[i, 18:27], (c[i] @ np.diag(f[i])).ravel())
+
+
+def _epoch_inputs(k: int, seed: int) -> tuple:
+    rng = np.random.default_rng(seed)
+    steps = np.where(rng.random(k) < 0.2, rng.uniform(0.001, 0.02, k), 0.005)
+    rows = np.column_stack([10.0 + np.cumsum(steps), rng.normal(0.0, 8.0, (k, 3)),
+                            rng.normal(0.0, 9.0, (k, 3))])
+    q = rng.normal(size=(k, 4))
+    log = np.column_stack([q / np.linalg.norm(q, axis=1)[:, None], rng.normal(size=(k, 6))])
+    axle = rng.normal(size=3)
+    return (rows, log, 9.995, rng.normal(0.0, 0.01, 6), 1.0 + rng.normal(0.0, 1e-3, 6),
+            axle / np.linalg.norm(axle), 0.31, 10, -0.8, 42.0)
+
+
+@needs_numba
+@pytest.mark.parametrize("k", [1, 2, 10, 37, 100])
+def test_the_epoch_kernel_gives_the_bits_and_layout_of_the_numpy_arrays(k, monkeypatch):
+    """`FilterCore.run` takes an epoch's per-sample arrays from the compiled kernel, `step`
+    from numpy: the same values and the same memory layout (numpy's matrix products that use
+    them choose their loop by the layout), including a short last sub-interval."""
+    monkeypatch.setenv(kernels.ENV, "numba")
+    args = _epoch_inputs(k, seed=k)
+    want = epoch_arrays(*args)
+    got = epoch_arrays_compiled(kernels.epoch_kernel(), *args)
+    for name, a, b in zip(want._fields, want, got, strict=True):
+        assert a.shape == b.shape and a.strides == b.strides, name
+        assert np.array_equal(a, b), name
+
+
+def test_the_epoch_arrays_are_what_they_name():
+    """The numpy epoch arrays against their definitions written out sample by sample."""
+    rows, log, t0, bias6, scale6, axle, radius, m, speed0, distance0 = _epoch_inputs(23, 5)
+    got = epoch_arrays(rows, log, t0, bias6, scale6, axle, radius, m, speed0, distance0)
+    t = rows[:, 0]
+    assert np.array_equal(got.dt, np.diff(t, prepend=t0))
+    np.testing.assert_allclose(got.sensors, (rows[:, 1:] - bias6) / scale6, rtol=1e-15)
+    c = np.array([dcm_from_quat(*x) for x in log[:, :4]])
+    np.testing.assert_allclose(got.c_all, c, atol=1e-15)
+    speed = -radius * got.sensors[:, :3] @ axle
+    np.testing.assert_allclose(got.speed, speed, rtol=1e-14)
+    steps = np.diff(t, prepend=2 * t[0] - t[1])
+    both = np.abs(np.concatenate([[speed0], speed]))
+    np.testing.assert_allclose(got.distance,
+                               distance0 + np.cumsum((both[:-1] + both[1:]) / 2 * steps),
+                               rtol=1e-14)
+    terms = ekf.sample_terms(c, got.sensors[:, :3], got.sensors[:, 3:]) * got.dt[:, None]
+    for j, start in enumerate(range(0, 23, m)):
+        np.testing.assert_allclose(got.sums[j], terms[start : start + m].sum(axis=0),
+                                   rtol=1e-13, atol=1e-16)
+        assert got.span[j] == pytest.approx(got.dt[start : start + m].sum(), rel=1e-15)
+    assert got.sums.shape == (3, 27) and len(got.span) == 3
+
+
+def test_interval_sums_add_in_sample_order():
+    """Each sub-interval is summed sample after sample (what the compiled kernel does), not
+    pairwise: bit for bit the plain loop."""
+    rng = np.random.default_rng(11)
+    terms, dt = rng.normal(size=(95, 27)), rng.uniform(0.004, 0.006, 95)
+    sums, span = ekf.interval_sums(terms, dt, 10)
+    for j, start in enumerate(range(0, 95, 10)):
+        acc, total = terms[start] * dt[start], dt[start]
+        for i in range(start + 1, min(start + 10, 95)):
+            acc, total = acc + terms[i] * dt[i], total + dt[i]
+        assert np.array_equal(sums[j], acc) and span[j] == total
+
+
+def test_transition_matrices_are_i_plus_a_plus_a_squared_over_two():
+    """The closed form of Phi (one gather, one scatter) against I + A + A^2 / 2 with A = F T
+    built entry by entry (eq. 6-9) and squared by a matrix product."""
+    rng = np.random.default_rng(4)
+    nsub, tau = 6, 40.0
+    span = rng.uniform(0.02, 0.06, nsub)
+    sums = rng.normal(size=(nsub, 27)) * span[:, None]
+    phi = ekf.transition_matrices(sums, span, 1.0 / tau)
+    for j in range(nsub):
+        c, cw, cf = (sums[j, i : i + 9].reshape(3, 3) for i in (0, 9, 18))
+        fn = cf.sum(axis=1)
+        a = np.zeros((21, 21))
+        a[0:3, 3:6] = np.eye(3) * span[j]
+        a[3:6, 6:9] = [[0, -fn[2], fn[1]], [fn[2], 0, -fn[0]], [-fn[1], fn[0], 0]]
+        a[3:6, 12:15], a[3:6, 18:21] = c, cf
+        a[6:9, 9:12], a[6:9, 15:18] = -c, -cw
+        a[9:, 9:] = -np.eye(12) * span[j] / tau
+        want = np.eye(21) + a + a @ a / 2
+        assert np.array_equal(phi[j] != 0, want != 0)
+        np.testing.assert_allclose(phi[j], want, rtol=1e-14, atol=1e-16)

@@ -83,8 +83,9 @@ def quat_rotate(q0: float, q1: float, q2: float, q3: float,
             z + q0 * tz + q1 * ty - q2 * tx)
 
 
-def _quat_products_to_dcm() -> np.ndarray:
-    """L (16, 9): vec(C_b^n) = vec(q q^T) @ L, each DCM entry a signed sum of products."""
+def _quat_products_to_dcm() -> tuple[np.ndarray, np.ndarray]:
+    """For each entry of C_b^n (row-major) four products q_a q_b, as indices 4 a + b into the
+    flattened outer product q q^T, and their weights (0 pads the two-term entries)."""
     terms = {
         (0, 0): [(0, 0, 1), (1, 1, 1), (2, 2, -1), (3, 3, -1)],
         (0, 1): [(1, 2, 2), (0, 3, -2)],
@@ -96,23 +97,33 @@ def _quat_products_to_dcm() -> np.ndarray:
         (2, 1): [(2, 3, 2), (0, 1, 2)],
         (2, 2): [(0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, 1)],
     }
-    lmat = np.zeros((16, 9))
+    index = np.zeros((9, 4), dtype=np.intp)
+    weight = np.zeros((9, 4))
     for (i, j), products in terms.items():
-        for a, b, w in products:
-            lmat[4 * a + b, 3 * i + j] = w
-    return lmat
+        for n, (a, b, w) in enumerate(products):
+            index[3 * i + j, n] = 4 * a + b
+            weight[3 * i + j, n] = w
+    return index, weight
 
 
-_Q2C = _quat_products_to_dcm()
+QUAT_DCM_INDEX, QUAT_DCM_WEIGHT = _quat_products_to_dcm()
+"""C_ij = sum_n QUAT_DCM_WEIGHT[3i+j, n] (q q^T).flat[QUAT_DCM_INDEX[3i+j, n]], summed n = 0..3
+in order: `dcms_from_quats` and the compiled epoch kernel (`kernels.epoch`) both do exactly
+this, so both give the same bits."""
 
 
 def dcms_from_quats(q: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) DCMs of an (N, 4) array of unit quaternions: one outer product and one
-    matrix product for all N (few numpy calls, whatever N)."""
+    """(N, 3, 3) DCMs of an (N, 4) array of unit quaternions: one outer product, one gather of
+    the weighted products and three additions for all N (few numpy calls, whatever N; each
+    entry summed in a fixed order, no matrix product whose summation order BLAS chooses)."""
     n = len(q)
-    qq = q[:, :, None] * q[:, None, :]
-    c: np.ndarray = (qq.reshape(n, 16) @ _Q2C).reshape(n, 3, 3)
-    return c
+    qq = (q[:, :, None] * q[:, None, :]).reshape(n, 16)
+    t = np.take(qq, QUAT_DCM_INDEX, axis=1)  # C order (``qq[:, index]`` is not)
+    t *= QUAT_DCM_WEIGHT
+    c: np.ndarray = t[:, :, 0] + t[:, :, 1]
+    c += t[:, :, 2]
+    c += t[:, :, 3]
+    return c.reshape(n, 3, 3)
 
 
 def cross(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:

@@ -23,19 +23,18 @@ import numpy as np
 
 from wheelinsd.core import kernels
 from wheelinsd.core.alignment import Aligner, Alignment
-from wheelinsd.core.attitude import cross, dcms_from_quats, mat_vec
+from wheelinsd.core.attitude import cross, mat_vec
 from wheelinsd.core.config import FilterConfig
-from wheelinsd.core.ekf import ErrorStateEKF, interval_sums, sample_terms
+from wheelinsd.core.ekf import ErrorStateEKF
+from wheelinsd.core.epocharrays import EpochArrays, epoch_arrays, epoch_arrays_compiled
 from wheelinsd.core.interval import MeanToPoint
 from wheelinsd.core.layout import (
     ATT,
     BG,
-    CORRECTED_ACCEL,
     CORRECTED_GYRO,
     LOG_LEN,
     LOG_POS,
     LOG_POS_VEL_TAIL,
-    LOG_QUAT,
     N_STATES,
     OUT_LEN,
     OUT_POSE,
@@ -97,6 +96,7 @@ class FilterCore:
         self._means = MeanToPoint(cfg.max_gap_s) if cfg.imu_sample == "mean" else None
         self._out: list[np.ndarray] = []
         self._emitted = 0
+        self._fast = False  # inside `run` with the compiled kernels: epochs use them too
         self._pose_p = self.ekf.P  # the P that `_pose_terms` were read from
         self._pose_terms = self._covariance_terms(self._pose_p)
 
@@ -152,10 +152,19 @@ class FilterCore:
         good = arr[valid]
         if self._means is not None:
             good = self._means.run(good)
-        ts = good[:, SAMPLE_T]
         # With the kernel the blocks stay arrays: no Python list per row (0.35 us a sample,
         # and full garbage collections set off by the many small lists).
-        rows = None if prefers_arrays() else good.tolist()
+        fast = prefers_arrays()
+        rows = None if fast else good.tolist()
+        self._fast = fast
+        try:
+            self._run(good, rows)
+        finally:
+            self._fast = False
+
+    def _run(self, good: np.ndarray, rows: list[list[float]] | None) -> None:
+        """`run`'s loop over the valid rows (``rows``: the same as lists, or None)."""
+        ts = good[:, SAMPLE_T]
         n = len(good)
         i = 0
         if n and self._last_t is None:
@@ -329,20 +338,15 @@ class FilterCore:
         self._rows = []
         self._log = []
         t = rows[:, SAMPLE_T]
-        k = len(t)
-        dt = np.empty(k)
-        dt[0] = t[0] - self._epoch_t
-        np.subtract(t[1:], t[:-1], out=dt[1:])
+        kernel = kernels.epoch_kernel() if self._fast else None
+        args = (rows, log, self._epoch_t, nav.bias6, nav.scale6, self._axle,
+                cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance)
+        arrays = epoch_arrays(*args) if kernel is None else epoch_arrays_compiled(kernel, *args)
+        dt, c_all, speed, sums = arrays.dt, arrays.c_all, arrays.speed, arrays.sums
+        gyro = arrays.sensors[:, CORRECTED_GYRO]
         self._epoch_t = float(t[-1])
-        sensors = nav.corrected(rows)
-        gyro, acc = sensors[:, CORRECTED_GYRO], sensors[:, CORRECTED_ACCEL]
-        c_all = dcms_from_quats(log[:, LOG_QUAT])
-        speed = wheel_speed(gyro, self._axle, cfg.wheel_radius_m)
-        self._emit(t, c_all, log, speed)
-
-        sums, span = interval_sums(sample_terms(c_all, gyro, acc), dt,
-                                   cfg.propagation_samples)
-        self.ekf.propagate(sums, span)
+        self._emit(t, log, arrays)
+        self.ekf.propagate(sums, arrays.span)
         if float(dt.max()) > cfg.max_gap_s:
             self._bridge_gaps(dt[dt > cfg.max_gap_s], speed)
         c_bn = c_all[-1]
@@ -457,21 +461,10 @@ class FilterCore:
                         + float(P[VEL + 2, VEL + 2])) / 3.0)
         return sn, se, sd, sh, cov_ne, var_d, var_h, sv
 
-    def _emit(self, t: np.ndarray, c_all: np.ndarray, log: np.ndarray,
-              speed: np.ndarray) -> None:
+    def _emit(self, t: np.ndarray, log: np.ndarray, arrays: EpochArrays) -> None:
         """Record the per-sample trajectory of an interval (before its update)."""
+        speed, dist, c_all = arrays.speed, arrays.distance, arrays.c_all
         k = len(t)
-        steps = np.empty(k)
-        np.subtract(t[1:], t[:-1], out=steps[1:])
-        steps[0] = steps[1] if k > 1 else 0.0
-        spd = np.abs(speed)
-        both = np.empty(k)
-        both[0] = abs(self._speed)
-        both[1:] = spd[:-1]
-        both += spd
-        both *= 0.5
-        both *= steps
-        dist = self._distance + np.cumsum(both)
         self._distance = float(dist[-1])
         self._speed = float(speed[-1])
         if not self.record:
@@ -509,10 +502,12 @@ class FilterCore:
                 self._rows = []
             else:
                 log = self._pending_log()
-                gyro = self.nav.corrected_gyro(rows)
+                nav = self.nav
                 saved = (self._distance, self._speed)
-                self._emit(rows[:, SAMPLE_T], dcms_from_quats(log[:, LOG_QUAT]), log,
-                           wheel_speed(gyro, self._axle, self.config.wheel_radius_m))
+                self._emit(rows[:, SAMPLE_T], log, epoch_arrays(
+                    rows, log, self._epoch_t, nav.bias6, nav.scale6, self._axle,
+                    self.config.wheel_radius_m, self.config.propagation_samples, self._speed,
+                    self._distance))
                 out = self._out.pop()
                 self._distance, self._speed = saved
                 table = np.vstack(self._out + [out]) if self._out else out

@@ -11,6 +11,8 @@ loops in Python.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from wheelinsd.core.config import FilterConfig
@@ -25,19 +27,109 @@ from wheelinsd.core.layout import (
     POS,
     SA,
     SG,
+    TERM_CF,
+    TERM_LEN,
     VEL,
 )
 from wheelinsd.units import DEG
 
-_I3 = np.arange(3)
-_POS_VEL_R, _POS_VEL_C = POS + _I3, VEL + _I3
-# F[VEL:VEL+3, ATT:ATT+3] = (f^n x): the six off-diagonal entries and where they come from
-_VEL_ATT_R = VEL + np.array([0, 0, 1, 1, 2, 2])
-_VEL_ATT_C = ATT + np.array([1, 2, 0, 2, 0, 1])
-_SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
-_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
-_GM = np.arange(BG, N_STATES)
-_DIAG = np.arange(N_STATES)
+# Phi = I + A + A^2 / 2 of one sub-interval, A = F T, in closed form. With C, Cw, Cf the
+# integrals of C, C diag(w), C diag(f) (row-major, `interval_sums`), S = (f^n_int x) their
+# specific force, d = -T / tau (the Gauss-Markov states) and e = 1 + d / 2, A has the blocks
+# A[r,v] = T I, A[v,phi] = S, A[v,ba] = C, A[v,sa] = Cf, A[phi,bg] = -C, A[phi,sg] = -Cw and
+# d on the sensor diagonal, so A^2 has A^2[r,phi] = T S, A^2[r,ba] = T C, A^2[r,sa] = T Cf,
+# A^2[v,bg] = -S C, A^2[v,sg] = -S Cw, d times A on the sensor columns and d^2 on their
+# diagonal; nothing else. Every entry of Phi is then the product of two columns of one source
+# row per sub-interval: one gather and one scatter for all of them, no 21 x 21 product
+# (tests/test_core_kernels.py checks it against I + A + A^2 / 2 by matrix products).
+_SRC_C, _SRC_CW, _SRC_CF, _SRC_FN, _SRC_SC, _SRC_SCW, _SRC_SCALARS = 0, 9, 18, 27, 30, 39, 48
+# the per-interval scalars, each a + b T + c T^2 (d = -T / tau), signs folded in
+_ONE, _MINUS_HALF, _T, _HALF_T, _MINUS_HALF_T, _E, _MINUS_E, _GM, _MINUS_ONE = range(
+    _SRC_SCALARS, _SRC_SCALARS + 9)
+_SRC_LEN = _SRC_SCALARS + 9
+_SKEW_ENTRIES = ((0, 1, 2, -1.0), (0, 2, 1, 1.0), (1, 0, 2, 1.0), (1, 2, 0, -1.0),
+                 (2, 0, 1, -1.0), (2, 1, 0, 1.0))  # (f x)[i, k] = sign f_j
+
+
+def _transition_layout() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phi's non-zero entries as flat indices into 21 x 21 and, for each, the two source
+    columns whose product it is; and for each entry of S [C Cw] (column by column,
+    f x c = (f1 c2 - f2 c1, f2 c0 - f0 c2, f0 c1 - f1 c0)) its four source columns."""
+    rows: list[tuple[int, int, int]] = []
+
+    def put(r: int, c: int, source: int, scalar: int) -> None:
+        rows.append((r * N_STATES + c, source, scalar))
+
+    for i in range(ATT + 3):
+        put(i, i, _ONE, _ONE)
+    for g in range(BG, N_STATES):
+        put(g, g, _GM, _ONE)  # 1 + d + d^2 / 2
+    for i in range(3):
+        put(POS + i, VEL + i, _T, _ONE)
+        for j in range(3):
+            e = 3 * i + j
+            put(POS + i, BA + j, _SRC_C + e, _HALF_T)
+            put(POS + i, SA + j, _SRC_CF + e, _HALF_T)
+            put(VEL + i, BA + j, _SRC_C + e, _E)
+            put(VEL + i, SA + j, _SRC_CF + e, _E)
+            put(VEL + i, BG + j, _SRC_SC + e, _MINUS_HALF)
+            put(VEL + i, SG + j, _SRC_SCW + e, _MINUS_HALF)
+            put(ATT + i, BG + j, _SRC_C + e, _MINUS_E)
+            put(ATT + i, SG + j, _SRC_CW + e, _MINUS_E)
+    for i, k, j, sign in _SKEW_ENTRIES:
+        put(VEL + i, ATT + k, _SRC_FN + j, _ONE if sign > 0 else _MINUS_ONE)
+        put(POS + i, ATT + k, _SRC_FN + j, _HALF_T if sign > 0 else _MINUS_HALF_T)
+    dest = np.array([r[0] for r in rows])
+    pairs = np.array([[r[1] for r in rows], [r[2] for r in rows]])
+    cross_src: list[list[int]] = [[], [], [], []]
+    for m in range(2):  # C, Cw
+        for i in range(3):
+            for c in range(3):
+                i1, i2 = (i + 1) % 3, (i + 2) % 3
+                for slot, col in enumerate((_SRC_FN + i1, 9 * m + 3 * i2 + c,
+                                            _SRC_FN + i2, 9 * m + 3 * i1 + c)):
+                    cross_src[slot].append(col)
+    return dest, pairs, np.array(cross_src)
+
+
+_PHI_DEST, _PHI_PAIRS, _CROSS_SRC = _transition_layout()
+
+
+@lru_cache(maxsize=8)
+def _scalar_polynomials(inv_tau: float) -> np.ndarray:
+    """(3, 9): the scalars' coefficients a, b, c of 1, T, T^2 (source columns `_ONE` on)."""
+    h = 0.5 * inv_tau
+    return np.array([[1.0, -0.5, 0.0, 0.0, 0.0, 1.0, -1.0, 1.0, -1.0],
+                     [0.0, 0.0, 1.0, 0.5, -0.5, -h, h, -inv_tau, 0.0],
+                     [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, h * inv_tau, 0.0]])
+
+
+def transition_matrices(sums: np.ndarray, span: np.ndarray, inv_tau: float) -> np.ndarray:
+    """Phi_j = I + A_j + A_j^2 / 2, A_j = F_j T_j, of each sub-interval (j, 21, 21) from the
+    integrals ``sums`` (j, 27) and lengths ``span`` (j,) (`interval_sums`); ``inv_tau`` is
+    1 / the sensor errors' correlation time. See the layout above."""
+    nsub = len(span)
+    src = np.empty((nsub, _SRC_LEN))
+    src[:, :TERM_LEN] = sums
+    fn = src[:, _SRC_FN : _SRC_FN + 3]
+    np.add(sums[:, TERM_CF.start : TERM_CF.stop : 3],
+           sums[:, TERM_CF.start + 1 : TERM_CF.stop : 3], out=fn)
+    fn += sums[:, TERM_CF.start + 2 : TERM_CF.stop : 3]
+    cross_ = np.take(src, _CROSS_SRC, axis=1)
+    sc = src[:, _SRC_SC:_SRC_SCALARS]
+    np.multiply(cross_[:, 0], cross_[:, 1], out=sc)
+    sc -= cross_[:, 2] * cross_[:, 3]
+    poly = _scalar_polynomials(inv_tau)
+    scalars = src[:, _SRC_SCALARS:]
+    np.multiply(span[:, None], poly[1], out=scalars)
+    scalars += poly[0]
+    scalars += (span * span)[:, None] * poly[2]
+    factors = np.take(src, _PHI_PAIRS, axis=1)
+    phi = np.zeros((nsub, N_STATES * N_STATES))
+    phi[:, _PHI_DEST] = factors[:, 0] * factors[:, 1]
+    return phi.reshape(nsub, N_STATES, N_STATES)
+
+
 _EYE = np.eye(N_STATES)
 _TILE3 = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])  # column c of a row-major 3x3 -> c
 
@@ -58,10 +150,19 @@ def sample_terms(c_bn: np.ndarray, w: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 def interval_sums(terms: np.ndarray, dt: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     """Integrals sum(dt * terms) over consecutive sub-intervals of ``m`` samples (the last may
-    be shorter) and the sub-interval lengths: ((j, 27), (j,))."""
-    starts = np.arange(0, len(dt), m)
-    return (np.add.reduceat(terms * dt[:, None], starts, axis=0),
-            np.add.reduceat(dt, starts))
+    be shorter) and the sub-interval lengths: ((j, w), (j,)) for (k, w) terms.
+
+    Summed in sample order (``np.add.accumulate`` along the samples of each sub-interval, the
+    last one padded with zeros: a reduction would sum pairwise in an order numpy chooses), so
+    the compiled epoch kernel (`kernels.epoch`), which sums the same way, gives the same
+    bits."""
+    k, width = terms.shape
+    j = -(-k // m)
+    buf = np.zeros((j * m, width + 1))
+    np.multiply(terms, dt[:, None], out=buf[:k, :width])
+    buf[:k, width] = dt
+    acc = np.add.accumulate(buf.reshape(j, m, width + 1), axis=1)[:, -1].copy()
+    return acc[:, :width], acc[:, width]
 
 
 def initial_covariance(config: FilterConfig, axle_b: np.ndarray | None = None) -> np.ndarray:
@@ -175,32 +276,19 @@ class ErrorStateEKF:
         nsub = len(span)
         if nsub == 0:
             return
-        c_int = sums[:, 0:9].reshape(nsub, 3, 3)
-        cw_int = sums[:, 9:18].reshape(nsub, 3, 3)
-        cf_int = sums[:, 18:27].reshape(nsub, 3, 3)
-        fn = cf_int.sum(axis=2)
-        fdt = np.zeros((nsub, N_STATES, N_STATES))
-        fdt[:, _POS_VEL_R, _POS_VEL_C] = span[:, None]
-        fdt[:, _VEL_ATT_R, _VEL_ATT_C] = fn[:, _SKEW_SRC] * _SKEW_SIGN
-        fdt[:, VEL : VEL + 3, BA : BA + 3] = c_int
-        fdt[:, VEL : VEL + 3, SA : SA + 3] = cf_int
-        fdt[:, ATT : ATT + 3, BG : BG + 3] = -c_int
-        fdt[:, ATT : ATT + 3, SG : SG + 3] = -cw_int
-        fdt[:, _GM, _GM] = span[:, None] * -self.inv_tau
-        phi = fdt @ fdt
-        phi *= 0.5
-        phi += fdt
-        phi[:, _DIAG, _DIAG] += 1.0
-        suffix = np.empty_like(phi)
-        suffix[-1] = _EYE
+        phi = transition_matrices(sums, span, self.inv_tau)
+        # the suffix products transposed, R_j = S_j^T = Phi_{j+1}^T R_{j+1}: stacked they are
+        # (21 J, 21) rows without a copy, and the noise sum is R^T diag(q) R
+        back = np.empty_like(phi)
+        back[-1] = _EYE
+        phi_t = phi.transpose(0, 2, 1)
         for j in range(nsub - 2, -1, -1):
-            np.dot(suffix[j + 1], phi[j + 1], out=suffix[j])
-        total = suffix[0] @ phi[0]
-        # sum_j S_j diag(q_j) S_j^T as one product: the S_j side by side, (21, 21 J)
-        side = suffix.transpose(1, 0, 2).reshape(N_STATES, nsub * N_STATES)
-        noise = (span[:, None] * self.qc).reshape(1, nsub * N_STATES)
+            np.dot(phi_t[j + 1], back[j + 1], out=back[j])
+        total = back[0].T @ phi[0]
+        side = back.reshape(nsub * N_STATES, N_STATES)
+        noise = (span[:, None] * self.qc).reshape(nsub * N_STATES, 1)
         P = total @ self.P @ total.T
-        P += (side * noise) @ side.T
+        P += (side * noise).T @ side
         P += P.T
         P *= 0.5
         self.P = P

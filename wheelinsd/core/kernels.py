@@ -29,7 +29,7 @@ ENV = "WHEELINSD_KERNEL"
 CHOICES = ("auto", "numba", "python")
 MIN_ROWS = 16  # below this the Python loop is as fast as a call into the kernel
 
-_compiled: dict[str, Callable[..., Any] | None] = {}
+_compiled: dict[str, dict[str, Callable[..., Any]] | None] = {}
 
 
 def choice() -> str:
@@ -40,10 +40,10 @@ def choice() -> str:
     return value
 
 
-def strapdown_kernel() -> Callable[..., Any] | None:
-    """The compiled `strapdown` for the current choice, or None for the Python loop.
+def _kernels() -> dict[str, Callable[..., Any]] | None:
+    """The compiled functions for the current choice (by name), or None for numpy/Python.
 
-    Compiled (or loaded from numba's on-disk cache) on the first call per process."""
+    Each is compiled (or loaded from numba's on-disk cache) on its first call per process."""
     mode = choice()
     if mode == "python":
         return None
@@ -56,23 +56,43 @@ def strapdown_kernel() -> Callable[..., Any] | None:
                                        "'wheelinsd[fast]')") from None
             _compiled[mode] = None
         else:
-            _compiled[mode] = numba.njit(cache=True, nogil=True)(strapdown)
+            jit = numba.njit(cache=True, nogil=True)
+            _compiled[mode] = {"strapdown": jit(strapdown), "epoch": jit(epoch)}
     return _compiled[mode]
 
 
+def strapdown_kernel() -> Callable[..., Any] | None:
+    """The compiled `strapdown` for the current choice, or None for the Python loop."""
+    kernels = _kernels()
+    return None if kernels is None else kernels["strapdown"]
+
+
+def epoch_kernel() -> Callable[..., Any] | None:
+    """The compiled `epoch` for the current choice, or None for numpy
+    (`epocharrays.epoch_arrays`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels["epoch"]
+
+
 def warm() -> float:
-    """Compile (or load from the cache) the kernel now, not on the first block; returns the
+    """Compile (or load from the cache) the kernels now, not on the first block; returns the
     seconds it took (0 when the Python loop is chosen)."""
     t0 = time.perf_counter()
-    kernel = strapdown_kernel()
-    if kernel is None:
+    kernels = _kernels()
+    if kernels is None:
         return 0.0
+    kernel = kernels["strapdown"]
     state = np.zeros(21)
     state[7] = 1.0
-    rows = np.zeros((1, 7))
-    rows[0, 0] = 0.005
-    kernel(state, rows, np.array((0.0, 0.0, 0.0, 1.0, 1.0, 1.0) * 2), 9.8, np.empty((1, 10)),
-           True, np.empty(6))
+    rows = np.zeros((2, 7))
+    rows[:, 0] = (0.005, 0.01)
+    log = np.empty((2, 10))
+    kernel(state, rows, np.array((0.0, 0.0, 0.0, 1.0, 1.0, 1.0) * 2), 9.8, log, True,
+           np.empty(6))
+    from wheelinsd.core.epocharrays import epoch_arrays_compiled
+
+    epoch_arrays_compiled(kernels["epoch"], rows, log, 0.0, np.zeros(6), np.ones(6),
+                          np.array((1.0, 0.0, 0.0)), 0.3, 10, 0.0, 0.0)
     return time.perf_counter() - t0
 
 
@@ -190,3 +210,68 @@ def strapdown(state: np.ndarray, rows: np.ndarray, correction: np.ndarray, gravi
     state[20] = dtp
     last[0], last[1], last[2] = wx, wy, wz
     last[3], last[4], last[5] = fx, fy, fz
+
+
+def epoch(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray, scale6: np.ndarray,
+          axle: np.ndarray, radius: float, m: int, speed0: float, distance0: float,
+          qidx: np.ndarray, qweight: np.ndarray, dt_out: np.ndarray, sensors: np.ndarray,
+          c9: np.ndarray, speed: np.ndarray, distance: np.ndarray, acc: np.ndarray) -> None:
+    """`epocharrays.epoch_arrays` sample by sample, the same operations in the same order:
+    fills ``dt_out`` (k,), ``sensors`` (k, 6), ``c9`` (k, 9: row-major C_b^n), ``speed`` (k,),
+    ``distance`` (k,) and ``acc`` (j, 28: the sub-intervals' integrals of [C, C diag(w),
+    C diag(f)] and their lengths). Plain Python: numba compiles it."""
+    k = rows.shape[0]
+    width = acc.shape[1] - 1
+    a0, a1, a2 = axle[0], axle[1], axle[2]
+    neg_r = -radius
+    qq = np.empty(16)
+    tp = t0
+    prev = abs(speed0)
+    run = 0.0
+    for i in range(k):
+        t = rows[i, 0]
+        dt = t - tp
+        tp = t
+        dt_out[i] = dt
+        for c in range(6):
+            sensors[i, c] = (rows[i, 1 + c] - bias6[c]) / scale6[c]
+        for a in range(4):
+            for b in range(4):
+                qq[4 * a + b] = log[i, a] * log[i, b]
+        for e in range(9):
+            v = qq[qidx[e, 0]] * qweight[e, 0] + qq[qidx[e, 1]] * qweight[e, 1]
+            v = v + qq[qidx[e, 2]] * qweight[e, 2]
+            c9[i, e] = v + qq[qidx[e, 3]] * qweight[e, 3]
+        s = neg_r * (sensors[i, 0] * a0 + sensors[i, 1] * a1 + sensors[i, 2] * a2)
+        speed[i] = s
+        if i > 0:
+            step = dt
+        elif k > 1:
+            step = rows[1, 0] - rows[0, 0]
+        else:
+            step = 0.0
+        cur = abs(s)
+        piece = ((prev + cur) * 0.5) * step
+        run = piece if i == 0 else run + piece
+        distance[i] = distance0 + run
+        prev = cur
+        seg = i // m
+        first = i % m == 0
+        for e in range(9):
+            ce = c9[i, e]
+            x0 = ce * dt
+            x1 = (ce * sensors[i, e % 3]) * dt
+            x2 = (ce * sensors[i, 3 + e % 3]) * dt
+            if first:
+                acc[seg, e] = x0
+                acc[seg, 9 + e] = x1
+                acc[seg, 18 + e] = x2
+            else:
+                acc[seg, e] = acc[seg, e] + x0
+                acc[seg, 9 + e] = acc[seg, 9 + e] + x1
+                acc[seg, 18 + e] = acc[seg, 18 + e] + x2
+        acc[seg, width] = dt if first else acc[seg, width] + dt
+    if k % m:  # the last sub-interval is short: the numpy sum adds its zero padding
+        last = (k - 1) // m
+        for c in range(width + 1):
+            acc[last, c] = acc[last, c] + 0.0

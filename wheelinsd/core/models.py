@@ -54,8 +54,11 @@ class Wheel:
 def wheel_speed(rate_b: np.ndarray, axle_b: np.ndarray, radius: float) -> np.ndarray:
     """The wheel speed v = -r (axle . w) of corrected rates w (b, rad/s; one (3,) or (k, 3)):
     the axle gyro reads -v/r when driving forward. The corrected rate is (raw - b_g) / (1 + s_g)
-    (`NavState.corrected`), so the speed carries the gyro's estimated bias and scale factor."""
-    speed: np.ndarray = -radius * (rate_b @ axle_b)
+    (`NavState.corrected`), so the speed carries the gyro's estimated bias and scale factor.
+    The axle components are summed in order (x, y, z), not by a matrix product, so one rate
+    and the compiled epoch kernel (`kernels.epoch`) give the bits of a (k, 3) array's row."""
+    speed: np.ndarray = -radius * (rate_b[..., 0] * axle_b[0] + rate_b[..., 1] * axle_b[1]
+                                   + rate_b[..., 2] * axle_b[2])
     return speed
 
 
