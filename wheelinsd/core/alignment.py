@@ -79,8 +79,14 @@ def batch_mean_std(values: np.ndarray, batches: int = 10) -> np.ndarray:
     m = min(batches, k // 2)
     if m < 2:
         return np.full(values.shape[1], np.inf)
-    means = np.array([piece.mean(axis=0) for piece in np.array_split(values, m)])
-    std: np.ndarray = means.std(axis=0, ddof=1) / math.sqrt(m)
+    # the pieces of np.array_split: the first k % m one sample longer
+    q, r = divmod(k, m)
+    starts = np.arange(m) * q + np.minimum(np.arange(m), r)
+    counts = np.full((m, 1), float(q))
+    counts[:r] += 1.0
+    means = np.add.reduceat(values, starts, axis=0) / counts
+    dev = means - means.sum(axis=0) / m  # the sample std (ddof 1) written out: np.std's
+    std: np.ndarray = np.sqrt((dev * dev).sum(axis=0) / (m - 1)) / math.sqrt(m)  # costs 12 us
     return std
 
 

@@ -11,6 +11,7 @@ loops in Python.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -131,6 +132,7 @@ def transition_matrices(sums: np.ndarray, span: np.ndarray, inv_tau: float) -> n
 
 
 _EYE = np.eye(N_STATES)
+_EYE_AUGMENTED = np.eye(N_STATES + 1)  # the state and the consider parameter k
 _TILE3 = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])  # column c of a row-major 3x3 -> c
 
 
@@ -350,18 +352,22 @@ class ErrorStateEKF:
         Pa[:n, :n] = self.P
         Pa[:n, n] = Pa[n, :n] = self.P_xk
         Pa[n, n] = self.k_var
-        Ha = np.column_stack([H, h_k])
+        Ha = np.empty((len(z), n + 1))
+        Ha[:, :n] = H
+        Ha[:, n] = h_k
         PHt = Pa @ Ha.T
         s_inv = self.gate.admit(z, Ha @ PHt + R)
         if s_inv is None:
             return None
         K = PHt @ s_inv
         K[n] = 0.0
-        ikh = np.eye(n + 1) - K @ Ha
+        ikh = _EYE_AUGMENTED - K @ Ha
         if self.cross is not None:
             self.cross = ikh @ self.cross
-        Pa = ikh @ Pa @ ikh.T + K @ R @ K.T
-        Pa = 0.5 * (Pa + Pa.T)
+        Pa = ikh @ Pa @ ikh.T
+        Pa += K @ R @ K.T
+        Pa += Pa.T
+        Pa *= 0.5
         self.P = Pa[:n, :n].copy()
         self.P_xk = Pa[:n, n].copy()
         dx: np.ndarray = K[:n] @ z
@@ -370,7 +376,9 @@ class ErrorStateEKF:
     def healthy(self) -> bool:
         """True if P is finite, symmetric and positive definite; else reset it and count."""
         P = self.P
-        ok = bool(np.all(np.isfinite(P)))
+        # a finite sum says every entry is finite (inf and nan propagate); only one that is
+        # not needs the test of each entry (a sum can overflow)
+        ok = math.isfinite(float(P.sum())) or bool(np.isfinite(P).all())
         if ok:
             try:
                 np.linalg.cholesky(P)

@@ -139,10 +139,11 @@ class NavState:
         corrections; ``rows`` are the epoch's raw rows (the last two give the corrected
         rates the mechanization continues from)."""
         s = self.state
+        d = dx.tolist()  # Python floats: numpy scalars in the state would slow the loop 3x
         for i in range(3):
-            s[STATE_R + i] -= dx[POS + i]
-            s[STATE_V + i] -= dx[VEL + i]
-        phi = dx[ATTITUDE].tolist()
+            s[STATE_R + i] -= d[POS + i]
+            s[STATE_V + i] -= d[VEL + i]
+        phi = d[ATTITUDE]
         a = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
         if a > 0.0:
             h = 0.5 * a

@@ -10,6 +10,8 @@ from wheelinsd.core.layout import ATTITUDE, GYRO_BIAS, GYRO_SCALE, N_STATES, VEL
 from wheelinsd.core.measurements import Epoch, ModelBase, Update
 from wheelinsd.core.models import Model
 
+_EYE3 = np.eye(3)
+
 
 def contact_model(
     c_bn: np.ndarray, v_n: np.ndarray, w: np.ndarray, c_nv: np.ndarray,
@@ -27,13 +29,12 @@ def contact_model(
     w_lp = c_bn @ np.array(cross(w.tolist(), lp.tolist()))
     z = v_n + w_lp
     H = np.zeros((3, N_STATES))
-    H[:, VELOCITY] = np.eye(3)
+    H[:, VELOCITY] = _EYE3
     H[:, ATTITUDE] = skew(w_lp) - radius * skew(w_n) @ skew(down)
     lx = c_bn @ skew(lp)
     H[:, GYRO_BIAS] = -lx
     H[:, GYRO_SCALE] = -lx * w
-    c_vn = c_nv.T
-    return z, H, c_vn @ np.diag(std * std) @ c_nv
+    return z, H, (c_nv.T * (std * std)) @ c_nv  # C_v^n diag(std^2) C_n^v
 
 
 class ContactModel(ModelBase):
@@ -46,4 +47,5 @@ class ContactModel(ModelBase):
         c_bn, w = epoch.c_bn, epoch.w
         z, H, R = contact_model(c_bn, epoch.v_n, w, epoch.c_nv, wh.lever, wh.radius, wh.std)
         # dz/dk: the contact point's arm r (1 + k) d turns with w: C (w x r d)
-        return Update(z, H, R, c_bn @ np.cross(w, wh.radius * (c_bn.T @ epoch.c_nv[2])))
+        arm = (wh.radius * (c_bn.T @ epoch.c_nv[2])).tolist()
+        return Update(z, H, R, c_bn @ np.array(cross(w.tolist(), arm)))

@@ -29,8 +29,10 @@ from wheelinsd.core.layout import (
     VELOCITY,
 )
 from wheelinsd.core.measurements import Epoch, ModelBase, Update
-from wheelinsd.core.models import Model, Wheel, heading_only
+from wheelinsd.core.models import Model, Wheel
 from wheelinsd.core.navstate import NavState
+
+_EYE3 = np.eye(3)
 
 
 def displacement_model(
@@ -55,14 +57,17 @@ def displacement_model(
     """
     z = delta_ins - delta_wheel
     H = np.zeros((3, N_STATES))
-    H[:, VELOCITY] = span * np.eye(3)
-    H[:, ATTITUDE] = (
-        -0.5 * span * span * skew(f_n_mean)
-        + skew(lever_increment)
-        - heading_only(skew(delta_wheel))
-    )
-    H[:, ACCEL_BIAS] = -0.5 * span * span * c_mean
-    H[:, ACCEL_SCALE] = -0.5 * span * span * c_f_mean
+    H[:, VELOCITY] = span * _EYE3
+    # -T^2/2 (f x) + (lever increment x) - heading_only(delta_wheel x), written out
+    q = -0.5 * span * span
+    f0, f1, f2 = f_n_mean.tolist()
+    l0, l1, l2 = lever_increment.tolist()
+    d0, d1, _ = delta_wheel.tolist()
+    H[:, ATTITUDE] = [[0.0, -q * f2 - l2, q * f1 + l1 - d1],
+                      [q * f2 + l2, 0.0, -q * f0 - l0 + d0],
+                      [-q * f1 - l1, q * f0 + l0, 0.0]]
+    H[:, ACCEL_BIAS] = q * c_mean
+    H[:, ACCEL_SCALE] = q * c_f_mean
     H[:, GYRO_BIAS] = -span * c_lx_mean + span * radius * fwd_axle
     H[:, GYRO_SCALE] = -span * c_lxw_mean + span * radius * fwd_axle_w
     if c_w_mean is not None:
@@ -70,14 +75,13 @@ def displacement_model(
         H[:, GYRO_BIAS] += k3 @ c_mean
         H[:, GYRO_SCALE] += k3 @ c_w_mean
     s = std * span
-    c_vn = c_nv.T
-    return z, H, c_vn @ np.diag(s * s) @ c_nv
+    return z, H, (c_nv.T * (s * s)) @ c_nv  # C_v^n diag(s^2) C_n^v
 
 
 def forward_axes(c_all: np.ndarray, axle_b: np.ndarray) -> np.ndarray:
     """The level vehicle's forward axis in n for each attitude (k,3,3): the horizontal
     part of the axle turned by -90 deg about down (as `models.vehicle_frame`)."""
-    y = c_all @ axle_b
+    y = (c_all.reshape(-1, 3) @ axle_b).reshape(-1, 3)
     rho = np.hypot(y[:, 0], y[:, 1])
     x: np.ndarray = np.zeros_like(y)
     np.divide(y[:, 1], rho, out=x[:, 0])
@@ -124,23 +128,34 @@ class DisplacementModel(ModelBase):
     def measure(self, epoch: Epoch) -> Update:
         wh = self.wheel
         dt, c_all, gyro, c_bn = epoch.dt, epoch.c_all, epoch.gyro, epoch.c_bn
-        span = float(np.sum(dt))
+        k = len(dt)
+        span = float(dt.sum())
         fwd = forward_axes(c_all, wh.axle)
-        sx = epoch.speed[:, None] * fwd
-        delta_wheel = 0.5 * (dt @ sx + dt[1:] @ sx[:-1] + dt[0] * self._prev_sx)
+        # the trapezoid: each sample's wheel velocity counts over its own step and the next
+        both = dt.copy()
+        both[:-1] += dt[1:]
+        delta_wheel = 0.5 * ((both * epoch.speed) @ fwd + dt[0] * self._prev_sx)
         cl = c_bn @ wh.lever
         delta_ins = epoch.r_n + cl - self._prev_wc
-        weights = dt / span
         mean = epoch.sums.sum(axis=0) / span
         c_mean = mean[TERM_C].reshape(3, 3)
         c_f = mean[TERM_CF].reshape(3, 3)
         f_n_mean = c_f.sum(axis=1)
         lx = wh.lever_skew
         c_lx = c_mean @ lx
-        c_lxw = (weights @ ((c_all @ lx) * gyro[:, None, :]).reshape(-1, 9)).reshape(3, 3)
-        fwd_mean = weights @ fwd
-        fwd_axle = np.outer(fwd_mean, wh.axle)
-        fwd_axle_w = ((fwd * weights[:, None]).T @ gyro) * wh.axle
+        # time means of C[r, m] w[c], x_v w^T and x_v, in one product
+        x = np.empty((k, 12))
+        x[:, :9] = c_all.reshape(k, 9)
+        x[:, 9:] = fwd
+        x *= (dt / span)[:, None]
+        g = np.empty((k, 4))
+        g[:, :3] = gyro
+        g[:, 3] = 1.0
+        means = x.T @ g
+        # mean of C (l x) diag(w): sum over m of mean(C[r, m] w[c]) (l x)[m, c]
+        c_lxw = (means[:9, :3].reshape(3, 3, 3) * lx).sum(axis=1)
+        fwd_axle = means[9:, 3:4] * wh.axle
+        fwd_axle_w = means[9:, :3] * wh.axle
         z, H, R = displacement_model(
             delta_ins, delta_wheel, span, f_n_mean, c_mean, c_f, cl - self._prev_cl, c_lx,
             c_lxw, fwd_axle, fwd_axle_w, epoch.c_nv, wh.radius, wh.std,

@@ -14,6 +14,8 @@ from wheelinsd.core.measurements import Epoch, ModelBase, Update
 from wheelinsd.core.models import Model
 from wheelinsd.units import DEG
 
+_EYE3 = np.eye(3)
+
 
 def standstill_model(
     v_wc: np.ndarray, w_mean: np.ndarray, c_bn: np.ndarray, lever: np.ndarray,
@@ -23,16 +25,17 @@ def standstill_model(
     (``zaru_std``: one figure or one per b axis)."""
     z = np.concatenate([v_wc, w_mean])
     H = np.zeros((6, N_STATES))
-    H[0:3, VELOCITY] = np.eye(3)
+    H[0:3, VELOCITY] = _EYE3
     H[0:3, ATTITUDE] = skew(c_bn @ np.array(cross(w_mean.tolist(), lever.tolist())))
     lx = c_bn @ skew(lever)  # the lever-arm velocity's gyro error, as in the velocity model
     H[0:3, GYRO_BIAS] = -lx
     H[0:3, GYRO_SCALE] = -lx * w_mean
-    H[3:6, GYRO_BIAS] = np.eye(3)
+    H[3:6, GYRO_BIAS] = _EYE3
     H[3:6, GYRO_SCALE] = np.diag(w_mean)
-    R = np.diag(np.concatenate([np.full(3, zupt_std**2),
-                                np.broadcast_to(np.square(zaru_std), (3,))]))
-    return z, H, R
+    variance = np.empty(6)
+    variance[:3] = zupt_std**2
+    variance[3:] = np.square(zaru_std)
+    return z, H, np.diag(variance)
 
 
 class StandstillUpdate(ModelBase):
