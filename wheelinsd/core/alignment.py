@@ -34,8 +34,8 @@ def is_static(
     if len(gyro) < 2:
         return False
     if gyro_bias is not None:
-        mean = gyro.mean(axis=0) - gyro_bias
-        if float(np.sqrt(mean @ mean)) > gyro_threshold:
+        mean = gyro.sum(axis=0) / len(gyro) - gyro_bias  # gyro.mean's bits, 3 us less
+        if math.sqrt(float(mean @ mean)) > gyro_threshold:
             return False
     if gyro_spread(gyro) > gyro_threshold:
         return False
