@@ -13,7 +13,7 @@ from wheelinsd.core import ekf, kernels
 from wheelinsd.core.attitude import dcm_from_quat
 from wheelinsd.core.config import FilterConfig
 from wheelinsd.core.core import FilterCore
-from wheelinsd.core.epocharrays import epoch_arrays, epoch_arrays_compiled
+from wheelinsd.core.epocharrays import epoch_arrays, epoch_arrays_compiled, forward_moments
 from wheelinsd.core.mechanization import STATE_LEN, new_state, propagate
 from wheelinsd.errors import ConfigError
 from wheelinsd.sim import simulate
@@ -211,15 +211,21 @@ def _epoch_inputs(k: int, seed: int) -> tuple:
 
 @needs_numba
 @pytest.mark.parametrize("k", [1, 2, 10, 37, 100])
-def test_the_epoch_kernel_gives_the_bits_and_layout_of_the_numpy_arrays(k, monkeypatch):
+@pytest.mark.parametrize("moments", [False, True])
+def test_the_epoch_kernel_gives_the_bits_and_layout_of_the_numpy_arrays(k, moments,
+                                                                         monkeypatch):
     """`FilterCore.run` takes an epoch's per-sample arrays from the compiled kernel, `step`
     from numpy: the same values and the same memory layout (numpy's matrix products that use
-    them choose their loop by the layout), including a short last sub-interval."""
+    them choose their loop by the layout), including a short last sub-interval, and the
+    displacement model's moments when asked for."""
     monkeypatch.setenv(kernels.ENV, "numba")
     args = _epoch_inputs(k, seed=k)
-    want = epoch_arrays(*args)
-    got = epoch_arrays_compiled(kernels.epoch_kernel(), *args)
+    want = epoch_arrays(*args, moments=moments)
+    got = epoch_arrays_compiled(kernels.epoch_kernel(), *args, moments=moments)
     for name, a, b in zip(want._fields, want, got, strict=True):
+        if not moments and name in ("moments", "wheel_path"):
+            assert a is None and b is None
+            continue
         assert a.shape == b.shape and a.strides == b.strides, name
         assert np.array_equal(a, b), name
 
@@ -246,6 +252,17 @@ def test_the_epoch_arrays_are_what_they_name():
                                    rtol=1e-13, atol=1e-16)
         assert got.span[j] == pytest.approx(got.dt[start : start + m].sum(), rel=1e-15)
     assert got.sums.shape == (3, 27) and len(got.span) == 3
+    # the displacement model's moments: sums of dt [C, x_v] [w, 1]^T and the wheel path
+    y = c @ axle
+    fwd = np.column_stack([y[:, 1], -y[:, 0]]) / np.hypot(y[:, 0], y[:, 1])[:, None]
+    moments, path = forward_moments(c.reshape(-1, 9), got.sensors[:, :3], got.dt, got.speed,
+                                    axle)
+    x = np.column_stack([c.reshape(-1, 9), fwd]) * got.dt[:, None]
+    np.testing.assert_allclose(moments, x.T @ np.column_stack([got.sensors[:, :3],
+                                                               np.ones(23)]),
+                               rtol=1e-12, atol=1e-15)
+    both = got.dt + np.append(got.dt[1:], 0.0)
+    np.testing.assert_allclose(path, (both * got.speed) @ fwd, rtol=1e-12, atol=1e-15)
 
 
 def test_interval_sums_add_in_sample_order():

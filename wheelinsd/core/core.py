@@ -78,6 +78,7 @@ class FilterCore:
         self._lever_f = self.wheel.lever_f
         self.model: MeasurementModel = model_class(cfg.model)(cfg, self.wheel)
         self.standstill: MeasurementModel = model_class("standstill")(cfg, self.wheel)
+        self._moments = bool(getattr(self.model, "wants_moments", False))
         self.aligner = Aligner(cfg, self._axle)
         self.nav: NavState | None = None  # from the alignment on
         self._rows: list[np.ndarray | list[float]] = []  # raw rows since the last epoch
@@ -340,7 +341,8 @@ class FilterCore:
         t = rows[:, SAMPLE_T]
         kernel = kernels.epoch_kernel() if self._fast else None
         args = (rows, log, self._epoch_t, nav.bias6, nav.scale6, self._axle,
-                cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance)
+                cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance,
+                self._moments)
         arrays = epoch_arrays(*args) if kernel is None else epoch_arrays_compiled(kernel, *args)
         dt, c_all, speed, sums = arrays.dt, arrays.c_all, arrays.speed, arrays.sums
         gyro = arrays.sensors[:, CORRECTED_GYRO]
@@ -351,7 +353,8 @@ class FilterCore:
             self._bridge_gaps(dt[dt > cfg.max_gap_s], speed)
         c_bn = c_all[-1]
         epoch = Epoch(t, dt, gyro, c_all, speed, sums, c_bn, vehicle_frame(c_bn, self._axle),
-                      np.array(nav.velocity), np.array(nav.position))
+                      np.array(nav.velocity), np.array(nav.position), arrays.moments,
+                      arrays.wheel_path)
         if self.aligner.is_static(rows, nav.sensor[SENSOR_GYRO_BIAS]):
             update = self.standstill.measure(epoch)
             self.counters["standstill_updates"] += 1

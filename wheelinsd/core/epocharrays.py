@@ -46,15 +46,49 @@ class EpochArrays(NamedTuple):
     """(j, 27) integrals of [C, C diag(w), C diag(f)] over the sub-intervals (`ekf`)."""
     span: np.ndarray
     """(j,) the sub-intervals' lengths, s."""
+    moments: np.ndarray | None = None
+    """(11, 4) with ``moments=True`` (`forward_moments`), else None."""
+    wheel_path: np.ndarray | None = None
+    """(2,) with ``moments=True`` (`forward_moments`), else None."""
+
+
+def forward_moments(c9: np.ndarray, gyro: np.ndarray, dt: np.ndarray, speed: np.ndarray,
+                    axle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What the displacement model integrates over an epoch, per sample and summed in sample
+    order: ``moments`` (11, 4) = sum dt [C (row-major), x_v (north, east)] [w, 1]^T and
+    ``wheel_path`` (2,) = sum (dt_i + dt_i+1) speed_i x_v,i (twice the trapezoid of the wheel
+    velocity without its first half step; the last sample has no next step), with x_v the
+    level forward axis (y1, -y0) / |y_h| of the axle y = C axle (`measurements.displacement`).
+    The compiled epoch kernel computes the same bits."""
+    k = len(dt)
+    t = c9[:, 0:6].reshape(k, 2, 3) * axle
+    y = t[:, :, 0] + t[:, :, 1]
+    y += t[:, :, 2]
+    sq = y * y
+    rho = np.sqrt(sq[:, 0] + sq[:, 1])
+    x = np.empty((k, 11))
+    x[:, :9] = c9
+    np.divide(y[:, 1], rho, out=x[:, 9])
+    np.negative(y[:, 0] / rho, out=x[:, 10])
+    both = dt.copy()
+    both[:-1] += dt[1:]
+    path = np.add.accumulate((both * speed)[:, None] * x[:, 9:11], axis=0)[-1]
+    x *= dt[:, None]
+    g = np.empty((k, 4))
+    g[:, :3] = gyro
+    g[:, 3] = 1.0
+    moments = np.add.accumulate(x[:, :, None] * g[:, None, :], axis=0)[-1]
+    return moments, path
 
 
 def epoch_arrays(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray,
                  scale6: np.ndarray, axle: np.ndarray, radius: float, m: int, speed0: float,
-                 distance0: float) -> EpochArrays:
+                 distance0: float, moments: bool = False) -> EpochArrays:
     """The arrays of an epoch: raw ``rows`` (k, 7), the strapdown's ``log`` (k, 10), ``t0`` the
     time before the first row, the sensor correction (raw - ``bias6``) / ``scale6``, the wheel
     (``axle`` in b, ``radius``), ``m`` samples per covariance sub-interval, and the last wheel
-    speed and distance of the epoch before. numpy; `epoch_arrays_compiled` gives the same."""
+    speed and distance of the epoch before; ``moments``: also `forward_moments`. numpy;
+    `epoch_arrays_compiled` gives the same."""
     t = rows[:, SAMPLE_T]
     k = len(t)
     dt = np.empty(k)
@@ -77,13 +111,16 @@ def epoch_arrays(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray
     both *= steps
     distance = distance0 + np.cumsum(both)
     sums, span = interval_sums(sample_terms(c_all, gyro, sensors[:, CORRECTED_ACCEL]), dt, m)
-    return EpochArrays(dt, sensors, c_all, speed, distance, sums, span)
+    if not moments:
+        return EpochArrays(dt, sensors, c_all, speed, distance, sums, span)
+    return EpochArrays(dt, sensors, c_all, speed, distance, sums, span,
+                       *forward_moments(c_all.reshape(k, 9), gyro, dt, speed, axle))
 
 
 def epoch_arrays_compiled(kernel: Callable[..., Any], rows: np.ndarray, log: np.ndarray,
                           t0: float, bias6: np.ndarray, scale6: np.ndarray, axle: np.ndarray,
-                          radius: float, m: int, speed0: float,
-                          distance0: float) -> EpochArrays:
+                          radius: float, m: int, speed0: float, distance0: float,
+                          moments: bool = False) -> EpochArrays:
     """`epoch_arrays` through the compiled `kernels.epoch` (``kernel``): the same bits."""
     k = len(rows)
     j = -(-k // m)
@@ -92,8 +129,10 @@ def epoch_arrays_compiled(kernel: Callable[..., Any], rows: np.ndarray, log: np.
     dt, speed, distance = np.empty(k), np.empty(k), np.empty(k)
     sensors, c9 = np.empty((k, 6)), np.empty((k, 9))
     acc = np.empty((j, TERM_LEN + 1))
+    moment_sums, path = np.empty((11, 4)), np.empty(2)
     kernel(rows, log, float(t0), bias6, scale6, axle, float(radius), int(m), float(speed0),
            float(distance0), QUAT_DCM_INDEX, QUAT_DCM_WEIGHT, dt, sensors, c9, speed, distance,
-           acc)
+           acc, moments, moment_sums, path)
     return EpochArrays(dt, sensors, c9.reshape(k, 3, 3), speed, distance, acc[:, :TERM_LEN],
-                       acc[:, TERM_LEN])
+                       acc[:, TERM_LEN], moment_sums if moments else None,
+                       path if moments else None)

@@ -92,7 +92,7 @@ def warm() -> float:
     from wheelinsd.core.epocharrays import epoch_arrays_compiled
 
     epoch_arrays_compiled(kernels["epoch"], rows, log, 0.0, np.zeros(6), np.ones(6),
-                          np.array((1.0, 0.0, 0.0)), 0.3, 10, 0.0, 0.0)
+                          np.array((1.0, 0.0, 0.0)), 0.3, 10, 0.0, 0.0, True)
     return time.perf_counter() - t0
 
 
@@ -215,11 +215,13 @@ def strapdown(state: np.ndarray, rows: np.ndarray, correction: np.ndarray, gravi
 def epoch(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray, scale6: np.ndarray,
           axle: np.ndarray, radius: float, m: int, speed0: float, distance0: float,
           qidx: np.ndarray, qweight: np.ndarray, dt_out: np.ndarray, sensors: np.ndarray,
-          c9: np.ndarray, speed: np.ndarray, distance: np.ndarray, acc: np.ndarray) -> None:
+          c9: np.ndarray, speed: np.ndarray, distance: np.ndarray, acc: np.ndarray,
+          do_moments: bool, moments: np.ndarray, wheel_path: np.ndarray) -> None:
     """`epocharrays.epoch_arrays` sample by sample, the same operations in the same order:
     fills ``dt_out`` (k,), ``sensors`` (k, 6), ``c9`` (k, 9: row-major C_b^n), ``speed`` (k,),
     ``distance`` (k,) and ``acc`` (j, 28: the sub-intervals' integrals of [C, C diag(w),
-    C diag(f)] and their lengths). Plain Python: numba compiles it."""
+    C diag(f)] and their lengths); with ``do_moments`` also ``moments`` (11, 4) and
+    ``wheel_path`` (2,) (`epocharrays.forward_moments`). Plain Python: numba compiles it."""
     k = rows.shape[0]
     width = acc.shape[1] - 1
     a0, a1, a2 = axle[0], axle[1], axle[2]
@@ -271,6 +273,25 @@ def epoch(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray, scale
                 acc[seg, 9 + e] = acc[seg, 9 + e] + x1
                 acc[seg, 18 + e] = acc[seg, 18 + e] + x2
         acc[seg, width] = dt if first else acc[seg, width] + dt
+        if do_moments:
+            y0 = c9[i, 0] * a0 + c9[i, 1] * a1 + c9[i, 2] * a2
+            y1 = c9[i, 3] * a0 + c9[i, 4] * a1 + c9[i, 5] * a2
+            rho = math.sqrt(y0 * y0 + y1 * y1)
+            fx = y1 / rho
+            fy = -(y0 / rho)
+            both = dt + (rows[i + 1, 0] - t) if i + 1 < k else dt
+            coef = both * s
+            if i == 0:
+                wheel_path[0] = coef * fx
+                wheel_path[1] = coef * fy
+            else:
+                wheel_path[0] = wheel_path[0] + coef * fx
+                wheel_path[1] = wheel_path[1] + coef * fy
+            for e in range(11):
+                xe = (c9[i, e] if e < 9 else (fx if e == 9 else fy)) * dt
+                for c in range(4):
+                    v = xe * (sensors[i, c] if c < 3 else 1.0)
+                    moments[e, c] = v if i == 0 else moments[e, c] + v
     if k % m:  # the last sub-interval is short: the numpy sum adds its zero padding
         last = (k - 1) // m
         for c in range(width + 1):

@@ -70,6 +70,11 @@ class Epoch(NamedTuple):
     """IMU velocity in n at the end, m/s."""
     r_n: np.ndarray
     """IMU position in n at the end, m."""
+    moments: np.ndarray | None = None
+    """`epocharrays.forward_moments` when the model asks for them (``wants_moments``
+    True), from the compiled epoch kernel or numpy; else None."""
+    wheel_path: np.ndarray | None = None
+    """The same function's wheel path, or None."""
 
     @property
     def w(self) -> np.ndarray:
@@ -109,6 +114,8 @@ class ModelBase:
 
     name: ClassVar[str]
     selectable: ClassVar[bool] = True
+    wants_moments: ClassVar[bool] = False
+    """True: the core fills `Epoch.moments` and `Epoch.wheel_path`."""
 
     def __init__(self, config: FilterConfig, wheel: Wheel) -> None:
         self.config = config

@@ -16,6 +16,7 @@ import numpy as np
 
 from wheelinsd.core.attitude import mat_vec, skew
 from wheelinsd.core.config import FilterConfig
+from wheelinsd.core.epocharrays import forward_moments
 from wheelinsd.core.layout import (
     ACCEL_BIAS,
     ACCEL_SCALE,
@@ -78,21 +79,11 @@ def displacement_model(
     return z, H, (c_nv.T * (s * s)) @ c_nv  # C_v^n diag(s^2) C_n^v
 
 
-def forward_axes(c_all: np.ndarray, axle_b: np.ndarray) -> np.ndarray:
-    """The level vehicle's forward axis in n for each attitude (k,3,3): the horizontal
-    part of the axle turned by -90 deg about down (as `models.vehicle_frame`)."""
-    y = (c_all.reshape(-1, 3) @ axle_b).reshape(-1, 3)
-    rho = np.hypot(y[:, 0], y[:, 1])
-    x: np.ndarray = np.zeros_like(y)
-    np.divide(y[:, 1], rho, out=x[:, 0])
-    np.divide(y[:, 0], rho, out=x[:, 1])
-    x[:, 1] *= -1.0
-    return x
-
-
 def forward_axis(c_rows: tuple[tuple[float, ...], ...],
                  axle_b: tuple[float, ...]) -> tuple[float, float, float]:
-    """`forward_axes` for one attitude given as row tuples (floats, no numpy)."""
+    """The level vehicle's forward axis in n for one attitude given as row tuples: the
+    horizontal part of the axle turned by -90 deg about down (as `models.vehicle_frame`;
+    `epocharrays.forward_moments` the same for each sample of an epoch)."""
     y0, y1, _ = mat_vec(c_rows, axle_b)
     rho = math.hypot(y0, y1)
     return (y1 / rho, -y0 / rho, 0.0)
@@ -102,6 +93,7 @@ class DisplacementModel(ModelBase):
     """`displacement_model` over each update interval, its integrals pre-computed here."""
 
     name = "displacement"
+    wants_moments = True
 
     def __init__(self, config: FilterConfig, wheel: Wheel) -> None:
         super().__init__(config, wheel)
@@ -128,13 +120,13 @@ class DisplacementModel(ModelBase):
     def measure(self, epoch: Epoch) -> Update:
         wh = self.wheel
         dt, c_all, gyro, c_bn = epoch.dt, epoch.c_all, epoch.gyro, epoch.c_bn
-        k = len(dt)
         span = float(dt.sum())
-        fwd = forward_axes(c_all, wh.axle)
-        # the trapezoid: each sample's wheel velocity counts over its own step and the next
-        both = dt.copy()
-        both[:-1] += dt[1:]
-        delta_wheel = 0.5 * ((both * epoch.speed) @ fwd + dt[0] * self._prev_sx)
+        moments, path = epoch.moments, epoch.wheel_path
+        if moments is None or path is None:  # an Epoch made without them
+            moments, path = forward_moments(c_all.reshape(-1, 9), gyro, dt, epoch.speed, wh.axle)
+        means = moments / span
+        # the trapezoid of the wheel velocity, its first half step from the previous epoch
+        delta_wheel = 0.5 * (np.array((path[0], path[1], 0.0)) + dt[0] * self._prev_sx)
         cl = c_bn @ wh.lever
         delta_ins = epoch.r_n + cl - self._prev_wc
         mean = epoch.sums.sum(axis=0) / span
@@ -143,19 +135,12 @@ class DisplacementModel(ModelBase):
         f_n_mean = c_f.sum(axis=1)
         lx = wh.lever_skew
         c_lx = c_mean @ lx
-        # time means of C[r, m] w[c], x_v w^T and x_v, in one product
-        x = np.empty((k, 12))
-        x[:, :9] = c_all.reshape(k, 9)
-        x[:, 9:] = fwd
-        x *= (dt / span)[:, None]
-        g = np.empty((k, 4))
-        g[:, :3] = gyro
-        g[:, 3] = 1.0
-        means = x.T @ g
         # mean of C (l x) diag(w): sum over m of mean(C[r, m] w[c]) (l x)[m, c]
         c_lxw = (means[:9, :3].reshape(3, 3, 3) * lx).sum(axis=1)
-        fwd_axle = means[9:, 3:4] * wh.axle
-        fwd_axle_w = means[9:, :3] * wh.axle
+        fwd = np.zeros((3, 4))  # x_v (its down component is zero) times [w, 1]
+        fwd[:2] = means[9:]
+        fwd_axle = fwd[:, 3:4] * wh.axle
+        fwd_axle_w = fwd[:, :3] * wh.axle
         z, H, R = displacement_model(
             delta_ins, delta_wheel, span, f_n_mean, c_mean, c_f, cl - self._prev_cl, c_lx,
             c_lxw, fwd_axle, fwd_axle_w, epoch.c_nv, wh.radius, wh.std,
