@@ -16,6 +16,7 @@ import numpy as np
 
 from wheelinsd.core.attitude import mat_vec, skew
 from wheelinsd.core.config import FilterConfig
+from wheelinsd.core.epocharrays import forward_moments
 from wheelinsd.core.layout import (
     ACCEL_BIAS,
     ACCEL_SCALE,
@@ -29,8 +30,10 @@ from wheelinsd.core.layout import (
     VELOCITY,
 )
 from wheelinsd.core.measurements import Epoch, ModelBase, Update
-from wheelinsd.core.models import Model, Wheel, heading_only
+from wheelinsd.core.models import Model, Wheel
 from wheelinsd.core.navstate import NavState
+
+_EYE3 = np.eye(3)
 
 
 def displacement_model(
@@ -55,14 +58,17 @@ def displacement_model(
     """
     z = delta_ins - delta_wheel
     H = np.zeros((3, N_STATES))
-    H[:, VELOCITY] = span * np.eye(3)
-    H[:, ATTITUDE] = (
-        -0.5 * span * span * skew(f_n_mean)
-        + skew(lever_increment)
-        - heading_only(skew(delta_wheel))
-    )
-    H[:, ACCEL_BIAS] = -0.5 * span * span * c_mean
-    H[:, ACCEL_SCALE] = -0.5 * span * span * c_f_mean
+    H[:, VELOCITY] = span * _EYE3
+    # -T^2/2 (f x) + (lever increment x) - heading_only(delta_wheel x), written out
+    q = -0.5 * span * span
+    f0, f1, f2 = f_n_mean.tolist()
+    l0, l1, l2 = lever_increment.tolist()
+    d0, d1, _ = delta_wheel.tolist()
+    H[:, ATTITUDE] = [[0.0, -q * f2 - l2, q * f1 + l1 - d1],
+                      [q * f2 + l2, 0.0, -q * f0 - l0 + d0],
+                      [-q * f1 - l1, q * f0 + l0, 0.0]]
+    H[:, ACCEL_BIAS] = q * c_mean
+    H[:, ACCEL_SCALE] = q * c_f_mean
     H[:, GYRO_BIAS] = -span * c_lx_mean + span * radius * fwd_axle
     H[:, GYRO_SCALE] = -span * c_lxw_mean + span * radius * fwd_axle_w
     if c_w_mean is not None:
@@ -70,25 +76,14 @@ def displacement_model(
         H[:, GYRO_BIAS] += k3 @ c_mean
         H[:, GYRO_SCALE] += k3 @ c_w_mean
     s = std * span
-    c_vn = c_nv.T
-    return z, H, c_vn @ np.diag(s * s) @ c_nv
-
-
-def forward_axes(c_all: np.ndarray, axle_b: np.ndarray) -> np.ndarray:
-    """The level vehicle's forward axis in n for each attitude (k,3,3): the horizontal
-    part of the axle turned by -90 deg about down (as `models.vehicle_frame`)."""
-    y = c_all @ axle_b
-    rho = np.hypot(y[:, 0], y[:, 1])
-    x: np.ndarray = np.zeros_like(y)
-    np.divide(y[:, 1], rho, out=x[:, 0])
-    np.divide(y[:, 0], rho, out=x[:, 1])
-    x[:, 1] *= -1.0
-    return x
+    return z, H, (c_nv.T * (s * s)) @ c_nv  # C_v^n diag(s^2) C_n^v
 
 
 def forward_axis(c_rows: tuple[tuple[float, ...], ...],
                  axle_b: tuple[float, ...]) -> tuple[float, float, float]:
-    """`forward_axes` for one attitude given as row tuples (floats, no numpy)."""
+    """The level vehicle's forward axis in n for one attitude given as row tuples: the
+    horizontal part of the axle turned by -90 deg about down (as `models.vehicle_frame`;
+    `epocharrays.forward_moments` the same for each sample of an epoch)."""
     y0, y1, _ = mat_vec(c_rows, axle_b)
     rho = math.hypot(y0, y1)
     return (y1 / rho, -y0 / rho, 0.0)
@@ -98,6 +93,7 @@ class DisplacementModel(ModelBase):
     """`displacement_model` over each update interval, its integrals pre-computed here."""
 
     name = "displacement"
+    wants_moments = True
 
     def __init__(self, config: FilterConfig, wheel: Wheel) -> None:
         super().__init__(config, wheel)
@@ -124,23 +120,27 @@ class DisplacementModel(ModelBase):
     def measure(self, epoch: Epoch) -> Update:
         wh = self.wheel
         dt, c_all, gyro, c_bn = epoch.dt, epoch.c_all, epoch.gyro, epoch.c_bn
-        span = float(np.sum(dt))
-        fwd = forward_axes(c_all, wh.axle)
-        sx = epoch.speed[:, None] * fwd
-        delta_wheel = 0.5 * (dt @ sx + dt[1:] @ sx[:-1] + dt[0] * self._prev_sx)
+        span = float(dt.sum())
+        moments, path = epoch.moments, epoch.wheel_path
+        if moments is None or path is None:  # an Epoch made without them
+            moments, path = forward_moments(c_all.reshape(-1, 9), gyro, dt, epoch.speed, wh.axle)
+        means = moments / span
+        # the trapezoid of the wheel velocity, its first half step from the previous epoch
+        delta_wheel = 0.5 * (np.array((path[0], path[1], 0.0)) + dt[0] * self._prev_sx)
         cl = c_bn @ wh.lever
         delta_ins = epoch.r_n + cl - self._prev_wc
-        weights = dt / span
         mean = epoch.sums.sum(axis=0) / span
         c_mean = mean[TERM_C].reshape(3, 3)
         c_f = mean[TERM_CF].reshape(3, 3)
         f_n_mean = c_f.sum(axis=1)
         lx = wh.lever_skew
         c_lx = c_mean @ lx
-        c_lxw = (weights @ ((c_all @ lx) * gyro[:, None, :]).reshape(-1, 9)).reshape(3, 3)
-        fwd_mean = weights @ fwd
-        fwd_axle = np.outer(fwd_mean, wh.axle)
-        fwd_axle_w = ((fwd * weights[:, None]).T @ gyro) * wh.axle
+        # mean of C (l x) diag(w): sum over m of mean(C[r, m] w[c]) (l x)[m, c]
+        c_lxw = (means[:9, :3].reshape(3, 3, 3) * lx).sum(axis=1)
+        fwd = np.zeros((3, 4))  # x_v (its down component is zero) times [w, 1]
+        fwd[:2] = means[9:]
+        fwd_axle = fwd[:, 3:4] * wh.axle
+        fwd_axle_w = fwd[:, :3] * wh.axle
         z, H, R = displacement_model(
             delta_ins, delta_wheel, span, f_n_mean, c_mean, c_f, cl - self._prev_cl, c_lx,
             c_lxw, fwd_axle, fwd_axle_w, epoch.c_nv, wh.radius, wh.std,
