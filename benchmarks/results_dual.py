@@ -1,6 +1,7 @@
 """The two-wheel tables of docs/results.md: the fused axle centre beside each wheel alone.
 
-``python -m benchmarks.results_dual [--data ../shared/data/wid] [--sim-only | --wid-only]``
+``python -m benchmarks.results_dual [--data ../shared/data/wid] [--sim-only | --wid-only]
+[--set KEY=VALUE]``
 
 - WID trials 02 and 04, rear pair IMU4 (left) + IMU2 (right): `wheelinsd import wid TRIAL --imu
   IMU4,IMU2 --track-width 1.49 --config configs/wid-xsens-dot.toml --module-config
@@ -52,16 +53,18 @@ def _row(name: str, model: str, r: dict, names: dict[str, str]) -> str:
 
 
 def _compare(cap: Path, truth_csv: Path, configs: list[str], segment: float, models: list[str],
-             fit: float | None, **judge: float) -> tuple[dict, dict[str, str]]:
+             fit: float | None, settings: list[str] | None = None,
+             **judge: float) -> tuple[dict, dict[str, str]]:
     multi = load_modules(cap)
     with contextlib.redirect_stderr(io.StringIO()):
-        tables = module_tables(multi, configs, [])
+        tables = module_tables(multi, configs, settings or [])
         results = compare_models(multi, read_csv(truth_csv), models, tables, segment, run_filter,
                                  fit_heading_m=fit, **judge)
     return results, {m.side: m.name for m in multi.modules}
 
 
-def wid(data: Path, work: Path, models: list[str]) -> list[str]:
+def wid(data: Path, work: Path, models: list[str], settings: list[str] | None = None
+        ) -> list[str]:
     rows = []
     dot = str(ROOT / "configs" / "wid-xsens-dot.toml")
     for trial in ("02", "04"):
@@ -74,14 +77,14 @@ def wid(data: Path, work: Path, models: list[str]) -> list[str]:
                         "--out", str(cap), "--truth", str(truth)])
         if code:
             raise SystemExit(f"import of trial{trial} failed")
-        results, names = _compare(cap, truth, [dot], 100.0, models, 30.0,
+        results, names = _compare(cap, truth, [dot], 100.0, models, 30.0, settings,
                                   heading_min_speed_mps=2.0, truth_std_m=0.05,
                                   truth_offset_std_m=1.0, truth_offset_fwd_std_m=1.3)
         rows += [_row(f"WID {trial} IMU4+IMU2", m, r, names) for m, r in results.items()]
     return rows
 
 
-def sim(work: Path, seeds: list[int]) -> list[str]:
+def sim(work: Path, seeds: list[int], settings: list[str] | None = None) -> list[str]:
     rows = []
     for scenario, segment in SIM:
         for seed in seeds:
@@ -89,7 +92,7 @@ def sim(work: Path, seeds: list[int]) -> list[str]:
             cap, truth = work / f"{scenario}-{seed}.wcap", work / f"{scenario}-{seed}.csv"
             write_pair_capture(pair, cap)
             write_csv(truth, pair.truth)
-            results, names = _compare(cap, truth, [], segment, ["velocity"], None)
+            results, names = _compare(cap, truth, [], segment, ["velocity"], None, settings)
             rows += [_row(f"sim {scenario} seed {seed}", m, r, names)
                      for m, r in results.items()]
     return rows
@@ -101,15 +104,17 @@ def main() -> None:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--sim-only", action="store_true")
     p.add_argument("--wid-only", action="store_true")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a [filter] setting for both wheels of every run (as compare --set)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         print(HEADER)
         print("|" + "---|" * 9)
         if not args.sim_only:
-            for row in wid(Path(args.data), Path(tmp), MODELS):
+            for row in wid(Path(args.data), Path(tmp), MODELS, args.set):
                 print(row, flush=True)
         if not args.wid_only:
-            for row in sim(Path(tmp), [int(s) for s in args.seeds.split(",")]):
+            for row in sim(Path(tmp), [int(s) for s in args.seeds.split(",")], args.set):
                 print(row, flush=True)
 
 

@@ -171,3 +171,51 @@ def test_a_correction_from_outside_moves_the_displacement_interval_start_with_th
     moved = np.array(wheel.nav.wheel_centre(wheel.wheel.lever_f))
     assert moved == pytest.approx(centre - dx[0:3], abs=1e-12)
     assert model._prev_wc == pytest.approx(start - dx[0:3], abs=1e-12)
+
+
+def test_the_odometric_heading_change_sees_no_turn_where_the_vehicle_stops():
+    """At a stop the wheel speed is noise about zero: the distance since the last fusion keeps
+    the sign of the motion it came from, so the two wheels' distances do not turn into opposite
+    signs (which made 0.78 deg of heading change at every stop of the simulated stop-and-go,
+    against a true change of 0)."""
+    pair = simulate_pair("stop-and-go", seed=0, duration=80.0)
+    seen = []
+
+    class Recording(DualCore):
+        def heading_change(self):  # type: ignore[no-untyped-def]
+            if self._clone is not None:
+                t, _, _ = self._odometer()
+                _, _, dist = self._epoch_heading()
+                seen.append((t, (dist["left"] - dist["right"]) / self.axle.track_width_m))
+            return super().heading_change()
+
+    core = Recording({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
+    core.run({s: pair.runs[s].samples() for s in SIDES})
+    t, odo = np.array(seen).T
+    speed = np.interp(t, pair.truth.t_s, pair.truth.speed_mps)
+    before = np.interp(t - 0.5, pair.truth.t_s, pair.truth.speed_mps)
+    stopping = (speed < 0.05) & (before > 0.0)  # the intervals that end at a stop
+    assert stopping.sum() >= 2  # the two stops of the first 80 s
+    assert np.max(np.abs(np.degrees(odo[stopping]))) < 0.01
+    assert core.counters["constraint_rejected"] == 0
+
+
+def test_the_published_centre_is_the_least_variance_combination_of_the_two_wheels(pair):
+    """The left wheel's weight minimises the horizontal variance of the combined centre under
+    the joint covariance (checked against a grid of weights), and the published covariance is
+    that of the combination."""
+    core = DualCore({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
+    core.run({s: pair.runs[s].samples()[: 200 * 30] for s in SIDES})
+    centre, cov, _, _, wl = core.centre_estimate()
+    c = core._centres()
+    P = core._joint()
+
+    def trace(w: float) -> float:
+        j = w * c["left"][1] + (1.0 - w) * c["right"][1]
+        return float(np.trace((j @ P @ j.T)[:2, :2]))
+
+    grid = np.linspace(0.0, 1.0, 1001)
+    best = grid[int(np.argmin([trace(w) for w in grid]))]
+    assert wl == pytest.approx(best, abs=2e-3)
+    assert np.trace(cov[:2, :2]) == pytest.approx(trace(wl), rel=1e-9)
+    assert centre == pytest.approx(wl * c["left"][0] + (1.0 - wl) * c["right"][0], abs=1e-12)

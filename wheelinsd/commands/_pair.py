@@ -51,11 +51,12 @@ def start_tables(multi: MultiCapture, tables: dict[str, dict], truth: Trajectory
     return out
 
 
-def run_fused(multi: MultiCapture, tables: dict[str, dict]) -> tuple[Trajectory, dict]:
+def run_fused(multi: MultiCapture, tables: dict[str, dict], axle: dict | None = None
+              ) -> tuple[Trajectory, dict]:
     """The fused run: the axle centre's trajectory and the counters (each wheel's and the
-    constraint's)."""
+    constraint's); ``axle``: `AxleConfig` settings other than the track width."""
     core = DualCore({s: FilterConfig.from_mapping(tables[s]) for s in SIDES},
-                    AxleConfig(multi.track_width_m), record=True)
+                    AxleConfig(multi.track_width_m, **(axle or {})), record=True)
     core.run(samples_by_side(multi))
     core.finish()
     for s, w in core.wheels.items():
@@ -91,11 +92,15 @@ def compare_models(multi: MultiCapture, truth: Trajectory, models: list[str],
                    tables: dict[str, dict], segment_m: float, run_single: SingleRun,
                    truth_init: bool = True,
                    fit_heading_m: float | None = None,
-                   keep: dict[str, Trajectory] | None = None, **judge: float
+                   keep: dict[str, Trajectory] | None = None,
+                   keep_wheels: dict[str, Trajectory] | None = None,
+                   axle: dict | None = None, **judge: float
                    ) -> dict[str, dict]:
     """`compare.run_models` for a pair: per model the fused run's metrics under the usual
     keys, and ``wheels: {MODULE: metrics}`` with each wheel processed alone (same initial
-    state rules; with ``fit_heading_m`` each run fits its own initial heading first)."""
+    state rules; with ``fit_heading_m`` each run fits its own initial heading first).
+    ``keep``: model -> fused trajectory; ``keep_wheels``: "MODEL/MODULE" -> that wheel's
+    trajectory alone (at the axle centre); ``axle``: `AxleConfig` settings for the fusion."""
     from wheelinsd.analysis.calibration import initial_heading_fit
     from wheelinsd.analysis.metrics import evaluate
 
@@ -122,12 +127,15 @@ def compare_models(multi: MultiCapture, truth: Trajectory, models: list[str],
     results = {}
     for model in models:
         cfgs = {s: {**t, "model": model} for s, t in base.items()}
-        traj, metrics, _ = judged(lambda c: run_fused(multi, c), cfgs)
+        traj, metrics, _ = judged(lambda c: run_fused(multi, c, axle), cfgs)
         wheels = {}
         for m in multi.modules:
-            _, wm, _ = judged(lambda c, side=m.side: run_alone(multi, side, c[side], run_single),
-                              {m.side: cfgs[m.side]})
+            alone, wm, _ = judged(lambda c, side=m.side: run_alone(multi, side, c[side],
+                                                                   run_single),
+                                  {m.side: cfgs[m.side]})
             wheels[m.name] = wm
+            if keep_wheels is not None:
+                keep_wheels[f"{model}/{m.name}"] = alone
         metrics["wheels"] = wheels
         results[model] = metrics
         if keep is not None:

@@ -121,6 +121,7 @@ class DualCore:
         self._clone: tuple[float, np.ndarray, float] | None = None
         self._dist_prev = {s: 0.0 for s in SIDES}
         self._epoch_prev = {s: 0.0 for s in SIDES}
+        self._speed_prev: dict[str, float] = {}
         self._standstill = {s: 0 for s in SIDES}
         self.status = FilterStatus.ALIGNING
         self.status_reason = ""
@@ -296,23 +297,44 @@ class DualCore:
             ekf.k_var = float(a[N_STATES, N_STATES])
         self.cross = joint[:NA, NA:].copy()
 
-    def _epoch_heading(self) -> tuple[float, np.ndarray, dict[str, float]]:
-        """The mean vehicle heading at the wheels' last epochs (rad), its Jacobian on the joint
-        state (44), and each wheel's signed distance since the last fusion. A wheel fed a
-        sample past its epoch (the cores' epochs differ by up to a sample) has its heading taken
-        back by the odometric heading rate over that time."""
-        dist = {}
+    def _odometer(self) -> tuple[float, dict[str, float], dict[str, np.ndarray]]:
+        """The wheels' odometers at one common time t* (the later of the two cores' last
+        epochs): t*, each wheel's travelled distance then (m; a core's `distance_m` is at its
+        own last epoch, carried to t* with its wheel speed: the cores' epochs may lie a sample
+        apart, and at 1 m/s one sample of 5 ms is 5 mm of distance, 0.7 deg over a 0.4 m
+        track) and its wheel centre then (n)."""
+        t_star = max(self.wheels[s].core.epoch_t for s in SIDES)
+        travelled, centre = {}, {}
         for s in SIDES:
             core = self.wheels[s].core
-            dist[s] = math.copysign(core.distance_m - self._dist_prev[s], core.speed_mps or 1.0)
+            g = _geometry(core)
+            travelled[s] = core.distance_m + abs(core.speed_mps) * (t_star - core.epoch_t)
+            centre[s] = g.centre + g.velocity * (t_star - g.t)
+        return t_star, travelled, centre
+
+    def _epoch_heading(self) -> tuple[float, np.ndarray, dict[str, float]]:
+        """The mean vehicle heading at the common time t* of `_odometer` (rad), its Jacobian on
+        the joint state (44), and each wheel's signed distance since the last fusion. A wheel
+        fed a sample past t* has its heading taken back by the odometric heading rate over
+        that time. The odometer counts |speed|; a distance's sign is that of the wheel speed at
+        whichever end of the interval (the last fusion, now) it is larger: the speed at one
+        instant is noise at rest, and its sign at the end alone (as before) flipped a whole
+        interval's distance at every stop (on the simulated stop-and-go 2.7 mm one way for one
+        wheel, the other way for the other: 0.78 deg of heading change that was not there)."""
+        t_star, travelled, _ = self._odometer()
+        dist = {}
+        for s in SIDES:
+            speed = self.wheels[s].core.speed_mps
+            prev = self._speed_prev.get(s, speed)
+            dist[s] = math.copysign(travelled[s] - self._dist_prev[s],
+                                    speed if abs(speed) >= abs(prev) else prev)
         span = max(self.wheels[s].core.config.update_interval_s for s in SIDES)
         rate = (dist["left"] - dist["right"]) / self.axle.track_width_m / span
         heading = {}
         row = np.zeros(2 * NA)
         for i, s in enumerate(SIDES):
-            core = self.wheels[s].core
-            g = _geometry(core)
-            heading[s] = g.heading - rate * (g.t - core.epoch_t)
+            g = _geometry(self.wheels[s].core)
+            heading[s] = g.heading - rate * (g.t - t_star)
             row[i * NA + ATT:i * NA + ATT + 3] = 0.5 * g.heading_row
         mean = heading["right"] + 0.5 * _wrap(heading["left"] - heading["right"])
         return _wrap(mean), row, dist
@@ -346,9 +368,24 @@ class DualCore:
             H[2, o:o + N_STATES] = sign * (down @ dp)
             H[3, o:o + N_STATES] = -sign * dh
         a = self.axle
-        R = np.diag([a.axle_std_m ** 2, a.axle_std_m ** 2, a.height_std_m ** 2,
-                     (a.heading_std_deg * DEG) ** 2])
+        # the headings' wobble: the difference carries both wheels', the mean heading (which
+        # turns the relative position into the forward and lateral rows) a quarter of that
+        wobble = self._wobble_var()
+        R = np.diag([a.axle_std_m ** 2 + 0.25 * wobble * float(lat @ d) ** 2,
+                     a.axle_std_m ** 2 + 0.25 * wobble * float(f @ d) ** 2,
+                     a.height_std_m ** 2, (a.heading_std_deg * DEG) ** 2 + wobble])
         return z, H, R
+
+    def _wobble_var(self) -> float:
+        """The sum of both wheels' heading wobble variances (rad^2), which no core's covariance
+        holds: a gyro's cross-axis sensitivity c (`gyro_cross_axis_ppm`, not estimated) tilts
+        the axis the board frame is integrated about, so the vehicle heading a core derives
+        from the axle circles the true one once per revolution, by up to sqrt(m_xy^2 + m_zy^2)
+        (the two cross-axis terms of the spin; rms sqrt(2) c), variance c^2 at a random wheel
+        angle (docs/filter.md "Two wheels": on the simulator the heading error from it is 4-7
+        times the odometric heading change's, and it is what the fused heading error is made
+        of). The two wheels' phases are independent."""
+        return sum((self.wheels[s].core.config.gyro_cross_axis_ppm * 1e-6) ** 2 for s in SIDES)
 
     def heading_change(self) -> tuple[float, np.ndarray, float] | None:
         """The heading change since the last fusion against the wheels' distance difference:
@@ -375,7 +412,7 @@ class DualCore:
             core = self.wheels[side].core
             sign = 1.0 if side == "left" else -1.0
             o = i * NA
-            span_i = core.epoch_t - self._epoch_prev[side]
+            span_i = self._odometer()[0] - self._epoch_prev[side]
             h[o + N_STATES] = sign * dist[side] / track
             axle = core.wheel.axle
             h[o + BG:o + BG + 3] = sign * core.config.wheel_radius_m * span_i * axle / track
@@ -386,7 +423,8 @@ class DualCore:
         wheel_angle = arw * math.sqrt(span) * math.hypot(
             *(self.wheels[s].core.config.wheel_radius_m for s in SIDES)) / track
         scale = self.axle.odometry_scale_std * 0.5 * (abs(dist["left"]) + abs(dist["right"]))
-        return z, h, wheel_angle ** 2 + (scale / track) ** 2
+        # the mean heading's wobble at either end of the interval (independent phases)
+        return z, h, wheel_angle ** 2 + (scale / track) ** 2 + 0.5 * self._wobble_var()
 
     def _constrain(self) -> None:
         """The vertical row on its own (gated, never forced: the cores' heights are their least
@@ -403,9 +441,11 @@ class DualCore:
             mean, row, _ = self._epoch_heading()  # the next heading change starts here
             joint = self._joint()
             self._clone = (mean, joint @ row, float(row @ joint @ row))
+            t_star, travelled, _ = self._odometer()
             for s in SIDES:
-                self._dist_prev[s] = self.wheels[s].core.distance_m
-                self._epoch_prev[s] = self.wheels[s].core.epoch_t
+                self._dist_prev[s] = travelled[s]
+                self._epoch_prev[s] = t_star
+                self._speed_prev[s] = self.wheels[s].core.speed_mps
         for s in SIDES:
             self._standstill[s] = self.wheels[s].core.counters["standstill_updates"]
 
@@ -493,19 +533,29 @@ class DualCore:
 
     def centre_estimate(self) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
         """The axle centre (n), its 3 x 3 covariance, the vehicle heading (rad), its variance
-        and the left wheel's weight; None before a wheel navigates."""
+        and the left wheel's weight; None before a wheel navigates.
+
+        The two wheels' implied centres are one quantity seen twice with correlated errors
+        (after the axle update strongly so): the weight w of the left minimises the horizontal
+        variance of w c_L + (1 - w) c_R under the joint covariance, w = tr(B - C) / tr(A + B -
+        2 C) with A, B their horizontal covariances and C the cross-covariance (the scalar best
+        linear unbiased combination; with C = 0 the inverse-variance weights), kept within
+        [0, 1] so that the published centre never lies beyond either wheel's."""
         c = self._centres()
         if not c:
             return None
         P = self._joint()
-        weights = {}
-        for s, (_, J, _, _) in c.items():
-            cov = J @ P @ J.T
-            weights[s] = 1.0 / max(float(cov[0, 0] + cov[1, 1]), 1e-12)
-        total = sum(weights.values())
-        wl = weights.get("left", 0.0) / total
-        wr = 1.0 - wl
-        w = {"left": wl, "right": wr}
+        if len(c) == 2:
+            ja, jb = c["left"][1][:2], c["right"][1][:2]
+            pa, pb = ja @ P, jb @ P
+            tr_a = float(np.einsum("ij,ij->", pa, ja))
+            tr_b = float(np.einsum("ij,ij->", pb, jb))
+            tr_c = float(np.einsum("ij,ij->", pa, jb))
+            den = tr_a + tr_b - 2.0 * tr_c
+            wl = min(max((tr_b - tr_c) / den, 0.0), 1.0) if den > 1e-12 else 0.5
+        else:
+            wl = 1.0 if "left" in c else 0.0
+        w = {"left": wl, "right": 1.0 - wl}
         centre = np.sum([w[s] * v[0] for s, v in c.items()], axis=0)
         jc = np.sum([w[s] * v[1] for s, v in c.items()], axis=0)
         jh = np.sum([w[s] * v[3] for s, v in c.items()], axis=0)
