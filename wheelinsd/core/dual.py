@@ -15,11 +15,12 @@ both wheels' update epochs one **rigid-axle constraint** is applied to the stack
   distance difference over the track (`odometry_scale_std`, the radius consider parameters and
   the axle gyro errors in its Jacobian).
 
-The constraint is gated like every update (the vertical row on its own); the corrections are fed
-back into both cores. The published pose is the axle centre: the weighted mean of the centres
-each wheel implies (its own centre -/+ track / 2 along its lateral axis), weighted by the inverse
-of their horizontal variances from the joint covariance, whose combination gives the published
-sigma. A module without samples for longer than `max_gap_s` leaves the pose to the other
+The rows that compare headings also carry the headings' wobble through the gyros' cross-axis
+sensitivity (`_wobble_var`), which no core's covariance holds. The constraint is gated like
+every update (the vertical row on its own); the corrections are fed back into both cores. The
+published pose is the axle centre: the combination of the centres each wheel implies (its own
+centre -/+ track / 2 along its lateral axis) with the least horizontal variance under the joint
+covariance, which gives the published sigma. A module without samples for longer than `max_gap_s` leaves the pose to the other
 (status "degraded", reason ``module_lost:SIDE``); when it sends again a fresh core aligns at the
 next standstill and takes its state over from the other wheel through the axle (`_adopt`).
 docs/filter.md, "Two wheels".
