@@ -20,9 +20,10 @@ sensitivity (`_wobble_var`), which no core's covariance holds. The constraint is
 every update (the vertical row on its own); the corrections are fed back into both cores. The
 published pose is the axle centre: the combination of the centres each wheel implies (its own
 centre -/+ track / 2 along its lateral axis) with the least horizontal variance under the joint
-covariance, which gives the published sigma. A module without samples for longer than `max_gap_s` leaves the pose to the other
-(status "degraded", reason ``module_lost:SIDE``); when it sends again a fresh core aligns at the
-next standstill and takes its state over from the other wheel through the axle (`_adopt`).
+covariance, which gives the published sigma. A module without samples for longer than
+`max_gap_s` leaves the pose to the other (status "degraded", reason ``module_lost:SIDE``); when
+it sends again a fresh core aligns at the next standstill and takes its state over from the
+other wheel through the axle (`_adopt`).
 docs/filter.md, "Two wheels".
 """
 
@@ -379,13 +380,12 @@ class DualCore:
 
     def _wobble_var(self) -> float:
         """The sum of both wheels' heading wobble variances (rad^2), which no core's covariance
-        holds: a gyro's cross-axis sensitivity c (`gyro_cross_axis_ppm`, not estimated) tilts
-        the axis the board frame is integrated about, so the vehicle heading a core derives
-        from the axle circles the true one once per revolution, by up to sqrt(m_xy^2 + m_zy^2)
-        (the two cross-axis terms of the spin; rms sqrt(2) c), variance c^2 at a random wheel
-        angle (docs/filter.md "Two wheels": on the simulator the heading error from it is 4-7
-        times the odometric heading change's, and it is what the fused heading error is made
-        of). The two wheels' phases are independent."""
+        holds: a gyro's axis misalignment (cross-axis sensitivity c, `gyro_cross_axis_ppm`,
+        not estimated) makes the board frame turn about an axis a little off the configured
+        axle, so the vehicle heading a core derives from the axle circles the true one once
+        per revolution, variance c^2 at an unknown wheel angle (docs/filter.md "Two wheels":
+        measured 0.02-0.11 deg rms on the simulator's 0.1 deg chips). The two wheels' phases
+        are independent."""
         return sum((self.wheels[s].core.config.gyro_cross_axis_ppm * 1e-6) ** 2 for s in SIDES)
 
     def heading_change(self) -> tuple[float, np.ndarray, float] | None:
