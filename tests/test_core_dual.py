@@ -173,12 +173,9 @@ def test_a_correction_from_outside_moves_the_displacement_interval_start_with_th
     assert model._prev_wc == pytest.approx(start - dx[0:3], abs=1e-12)
 
 
-def test_the_odometric_heading_change_sees_no_turn_where_the_vehicle_stops():
-    """At a stop the wheel speed is noise about zero: the distance since the last fusion keeps
-    the sign of the motion it came from, so the two wheels' distances do not turn into opposite
-    signs (which made 0.78 deg of heading change at every stop of the simulated stop-and-go,
-    against a true change of 0)."""
-    pair = simulate_pair("stop-and-go", seed=0, duration=80.0)
+def _odometric_changes(pair, samples):
+    """Run the pair; per heading-change row the common time t* and the odometric heading change
+    (D_L - D_R) / track since the last fusion (rad), and the fusion's counters."""
     seen = []
 
     class Recording(DualCore):
@@ -190,14 +187,40 @@ def test_the_odometric_heading_change_sees_no_turn_where_the_vehicle_stops():
             return super().heading_change()
 
     core = Recording({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
-    core.run({s: pair.runs[s].samples() for s in SIDES})
+    core.run(samples)
     t, odo = np.array(seen).T
+    return t, odo, core.counters
+
+
+def test_the_odometric_heading_change_sees_no_turn_where_the_vehicle_stops():
+    """At a stop the wheel speed is noise about zero: the distance since the last fusion keeps
+    the sign of the motion it came from, so the two wheels' distances do not turn into opposite
+    signs (which made 0.78 deg of heading change at every stop of the simulated stop-and-go,
+    against a true change of 0)."""
+    pair = simulate_pair("stop-and-go", seed=0, duration=80.0)
+    t, odo, counters = _odometric_changes(pair, {s: pair.runs[s].samples() for s in SIDES})
     speed = np.interp(t, pair.truth.t_s, pair.truth.speed_mps)
     before = np.interp(t - 0.5, pair.truth.t_s, pair.truth.speed_mps)
     stopping = (speed < 0.05) & (before > 0.0)  # the intervals that end at a stop
     assert stopping.sum() >= 2  # the two stops of the first 80 s
     assert np.max(np.abs(np.degrees(odo[stopping]))) < 0.01
-    assert core.counters["constraint_rejected"] == 0
+    assert counters["constraint_rejected"] == 0
+
+
+def test_the_odometers_are_compared_at_one_time_when_the_epochs_are_a_sample_apart():
+    """The right module's stream starts one sample later, so its epochs close 5 ms after the
+    left's; each odometer is carried to the common time, and the odometric heading change
+    follows the true one (without: 0.07 deg rms, 0.22 deg at most, wherever the speed
+    changes)."""
+    pair = simulate_pair("stop-and-go", seed=0, duration=80.0)
+    samples = {s: pair.runs[s].samples() for s in SIDES}
+    samples["right"] = samples["right"][1:]
+    t, odo, _ = _odometric_changes(pair, samples)
+    heading = np.unwrap(np.radians(pair.truth.heading_deg))
+    error = np.degrees(odo[1:] - np.diff(np.interp(t, pair.truth.t_s, heading)))
+    settled = t[1:] > 30.0  # after the first start, where the axle gyro scales converge
+    assert settled.sum() > 50
+    assert np.max(np.abs(error[settled])) < 0.05
 
 
 def test_the_published_centre_is_the_least_variance_combination_of_the_two_wheels(pair):
