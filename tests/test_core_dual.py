@@ -181,7 +181,7 @@ def _odometric_changes(pair, samples):
     class Recording(DualCore):
         def heading_change(self):  # type: ignore[no-untyped-def]
             if self._clone is not None:
-                t, _, _ = self._odometer()
+                t, _ = self._odometer()
                 _, _, dist = self._epoch_heading()
                 seen.append((t, (dist["left"] - dist["right"]) / self.axle.track_width_m))
             return super().heading_change()

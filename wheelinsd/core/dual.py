@@ -299,20 +299,18 @@ class DualCore:
             ekf.k_var = float(a[N_STATES, N_STATES])
         self.cross = joint[:NA, NA:].copy()
 
-    def _odometer(self) -> tuple[float, dict[str, float], dict[str, np.ndarray]]:
+    def _odometer(self) -> tuple[float, dict[str, float]]:
         """The wheels' odometers at one common time t* (the later of the two cores' last
-        epochs): t*, each wheel's travelled distance then (m; a core's `distance_m` is at its
-        own last epoch, carried to t* with its wheel speed: the cores' epochs may lie a sample
-        apart, and at 1 m/s one sample of 5 ms is 5 mm of distance, 0.7 deg over a 0.4 m
-        track) and its wheel centre then (n)."""
+        epochs): t* and each wheel's travelled distance then (m). A core's `distance_m` is at
+        its own last epoch, carried to t* with its wheel speed: the cores' epochs may lie a
+        sample apart, and at 1 m/s one sample of 5 ms is 5 mm of distance, 0.7 deg over a 0.4 m
+        track."""
         t_star = max(self.wheels[s].core.epoch_t for s in SIDES)
-        travelled, centre = {}, {}
+        travelled = {}
         for s in SIDES:
             core = self.wheels[s].core
-            g = _geometry(core)
             travelled[s] = core.distance_m + abs(core.speed_mps) * (t_star - core.epoch_t)
-            centre[s] = g.centre + g.velocity * (t_star - g.t)
-        return t_star, travelled, centre
+        return t_star, travelled
 
     def _epoch_heading(self) -> tuple[float, np.ndarray, dict[str, float]]:
         """The mean vehicle heading at the common time t* of `_odometer` (rad), its Jacobian on
@@ -323,7 +321,7 @@ class DualCore:
         instant is noise at rest, and its sign at the end alone (as before) flipped a whole
         interval's distance at every stop (on the simulated stop-and-go 2.7 mm one way for one
         wheel, the other way for the other: 0.78 deg of heading change that was not there)."""
-        t_star, travelled, _ = self._odometer()
+        t_star, travelled = self._odometer()
         dist = {}
         for s in SIDES:
             speed = self.wheels[s].core.speed_mps
@@ -442,7 +440,7 @@ class DualCore:
             mean, row, _ = self._epoch_heading()  # the next heading change starts here
             joint = self._joint()
             self._clone = (mean, joint @ row, float(row @ joint @ row))
-            t_star, travelled, _ = self._odometer()
+            t_star, travelled = self._odometer()
             for s in SIDES:
                 self._dist_prev[s] = travelled[s]
                 self._epoch_prev[s] = t_star
