@@ -77,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
     daemon_logging.configure(config.log.level, json_lines=None if fmt == "auto" else fmt == "json")
 
     async def main() -> int:
+        if config.modules:  # a vehicle with two wheel modules (docs/daemon.md, Two modules)
+            from wheelinsd.daemon.vehicle import VehiclePipeline
+
+            return await VehiclePipeline(config).run()
         pipeline = Pipeline(config)
         return await pipeline.run()
 

@@ -593,6 +593,20 @@ class DualCore:
                              np.zeros(len(t)), heading, cols["speed"], cols["distance"]])[keep],
             std[keep])
 
+    # -- incremental input (the live daemon: wheelinsd.daemon.vehicle) -------------------------
+
+    def advance(self, side: str, rows: np.ndarray) -> None:
+        """Feed one wheel's (N, 7) samples, none later than the event being built; the event
+        ends with `settle`. `run` is `advance` of both wheels up to each event time and `settle`
+        at it, so feeding the same events incrementally gives the same bits."""
+        if len(rows):
+            self._feed(side, np.asarray(rows, dtype=float))
+
+    def settle(self, t_event: float) -> None:
+        """End the event at ``t_event``: loss and rejoin of modules, and the axle constraint once
+        both wheels had an epoch (what `run` does after each event)."""
+        self._after_feed(t_event, max(w.core.config.max_gap_s for w in self.wheels.values()))
+
 
 @dataclass
 class _Geometry:

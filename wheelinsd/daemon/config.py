@@ -160,6 +160,38 @@ class ControlTable(Table, frozen=True):
     """Take `set_origin` commands (loopback subscribers with a valid cookie only)."""
 
 
+TRACK_WIDTH_M = Bound(0.1, 5.0, "m between the two wheel centres: from a 10 cm robot to a 5 m "
+                      "mining truck (the axle fusion's own range, `AxleConfig`)")
+MODULE_SIDES = ("left", "right")
+MODULE_KEYS = ("source", "name")
+"""The keys of a ``[modules.SIDE]`` table that are not [filter] overrides."""
+
+
+class VehicleTable(Table, frozen=True):
+    """``[vehicle]``: the axle the two wheel modules sit on (used with ``[modules.*]``)."""
+
+    prefix: ClassVar[str] = "vehicle"
+    track_width_m: Annotated[float, ranged(TRACK_WIDTH_M)] | None = None
+    """Distance between the two wheel centres, m; needed with two modules, no default."""
+    module_timeout_s: Annotated[float, ranged(Bound(
+        0.05, 10.0, "host seconds a module may be silent while the other sends before it is "
+        "declared lost and the other's samples stop waiting for it (the poses' extra delay "
+        "during an outage): above a USB adapter's 16 ms latency timer and a BLE connection "
+        "interval; beyond 10 s the pose would stall"))] = 0.5
+
+
+class ModuleTable(Table, frozen=True):
+    """``[modules.SIDE]``: one wheel module of a two-module vehicle (docs/daemon.md, "Two
+    modules"): its source URI, an optional name, and [filter] keys for this wheel alone
+    (`filter`: every other key of the table, layered over the common ``[filter]``)."""
+
+    internal: ClassVar[tuple[str, ...]] = ("filter",)
+    source: str
+    name: str = ""
+    """The module's name in health messages and the capture ("" = its side)."""
+    filter: dict[str, object] = msgspec.field(default_factory=dict)
+
+
 class DaemonConfig(Table, frozen=True):
     """The checked daemon settings, one field per TOML table; `filter` is the raw ``[filter]``
     table for the core's installation layers; `path` the file this came from ("" otherwise)."""
@@ -172,6 +204,10 @@ class DaemonConfig(Table, frozen=True):
     log: LogTable = msgspec.field(default_factory=LogTable)
     origin: OriginTable = msgspec.field(default_factory=OriginTable)
     control: ControlTable = msgspec.field(default_factory=ControlTable)
+    vehicle: VehicleTable = msgspec.field(default_factory=VehicleTable)
+    modules: dict[str, ModuleTable] = msgspec.field(default_factory=dict)
+    """The two wheel modules by side (``[modules.left]``, ``[modules.right]``); empty for the
+    one-module daemon of ``[source]``."""
     filter: dict[str, object] = msgspec.field(default_factory=dict)
     outputs: dict[str, dict[str, object]] = msgspec.field(default_factory=dict)
     """The tables of the other output sinks (``[foxglove]``, ``[nmea]``, ``[mcap]``, ...) by
@@ -185,6 +221,10 @@ class DaemonConfig(Table, frozen=True):
         data = self.to_dict()
         del data["path"]
         data.update({name: dict(table) for name, table in data.pop("outputs").items()})
+        data["modules"] = {side: {**{k: v for k, v in m.items() if k != "filter"},
+                                  **m["filter"]} for side, m in data["modules"].items()}
+        if not data["modules"]:
+            del data["modules"]
         sinks = _sink_tables()
         for key, value in changes.items():
             if value is None:
@@ -196,6 +236,8 @@ class DaemonConfig(Table, frozen=True):
             if not name or not isinstance(section, dict):
                 raise ConfigError(key, "not a TABLE.KEY of the daemon configuration")
             section[name] = value
+        if data.get("modules") and data.get("source") == SourceTable().to_dict():
+            del data["source"]  # not given: [modules.*] name their sources
         return from_mapping(data, path=self.path)
 
 
@@ -203,7 +245,8 @@ class DaemonConfig(Table, frozen=True):
 # read from the tables' field constraints.
 BOUNDS: dict[str, Bound] = {
     f"{table.prefix}.{name}": bound
-    for table in (SourceTable, PublishTable, RecordTable, LogTable, OriginTable, ControlTable)
+    for table in (SourceTable, PublishTable, RecordTable, LogTable, OriginTable, ControlTable,
+                  VehicleTable)
     for name, (_, bound) in bounds(table).items()
 }
 
@@ -228,7 +271,11 @@ def from_mapping(data: Mapping[str, object], path: str = "") -> DaemonConfig:
             outputs[table] = dict(content)
         else:
             rest[table] = content
+    if "modules" in rest:
+        rest["modules"] = _module_tables(rest["modules"])
     config = schema.load(DaemonConfig, {**rest, "outputs": outputs, "path": path})
+    if config.modules or config.vehicle.track_width_m is not None:
+        _check_vehicle(config, given_source="source" in data)
     nmea = outputs.get("nmea")
     if nmea is not None:
         from wheelinsd.outputs.nmea import NmeaSink
@@ -238,6 +285,70 @@ def from_mapping(data: Mapping[str, object], path: str = "") -> DaemonConfig:
             raise ConfigError("nmea.rate_hz", f"{rate:g} Hz is faster than the poses "
                               f"(publish.rate_hz = {config.publish.rate_hz:g} Hz)")
     return config
+
+
+def _module_tables(content: object) -> object:
+    """``[modules]`` as read, each module's [filter] keys moved under its internal `filter`
+    (so that the Struct still refuses a key that is neither; `_check_vehicle` checks them)."""
+    if not isinstance(content, dict):
+        raise ConfigError("modules", f"must be a table of [modules.left] and [modules.right], "
+                          f"got {content!r}")
+    out: dict[str, object] = {}
+    for side, table in content.items():
+        if side not in MODULE_SIDES:
+            raise ConfigError(f"modules.{side}", "unknown module side; known: left, right")
+        if not isinstance(table, dict):
+            raise ConfigError(f"modules.{side}", f"must be a table, got {table!r}")
+        if "filter" in table:
+            raise ConfigError(f"modules.{side}.filter", "a module's [filter] keys go in "
+                              f"[modules.{side}] itself (wheel_radius_m = ...)")
+        own = {k: v for k, v in table.items() if k in MODULE_KEYS}
+        out[side] = {**own, "filter": {k: v for k, v in table.items() if k not in MODULE_KEYS}}
+    return out
+
+
+def module_filter_table(config: DaemonConfig, side: str) -> dict[str, object]:
+    """The [filter] table of one module: the common ``[filter]`` under its own keys."""
+    return {**config.filter, **config.modules[side].filter}
+
+
+def _check_vehicle(config: DaemonConfig, given_source: bool) -> None:
+    """Two modules: both sides, a track width, no ``[source]`` beside them, and each wheel's
+    [filter] keys valid (errors name ``modules.SIDE.KEY`` or ``filter.KEY``)."""
+    from wheelinsd.core.config import FilterConfig
+
+    if not config.modules:
+        raise ConfigError("vehicle.track_width_m", "is for a vehicle with two modules: give "
+                          "[modules.left] and [modules.right] too")
+    missing = [s for s in MODULE_SIDES if s not in config.modules]
+    if missing:
+        raise ConfigError(f"modules.{missing[0]}", "missing: a vehicle has two modules, "
+                          "[modules.left] and [modules.right]")
+    if given_source:
+        raise ConfigError("source", "not used with [modules.*]: each module names its own "
+                          "source (modules.left.source, modules.right.source)")
+    if config.vehicle.track_width_m is None:
+        raise ConfigError("vehicle.track_width_m", "missing: the distance between the two "
+                          "wheel centres (m) has no default")
+    models = set()
+    for side in MODULE_SIDES:
+        module = config.modules[side]
+        try:
+            parse_source_uri(module.source)
+        except UserError as exc:
+            raise ConfigError(f"modules.{side}.source", str(exc)) from None
+        try:
+            filt = FilterConfig.from_mapping(module_filter_table(config, side))
+        except ConfigError as exc:
+            where = "modules." + side if exc.key in module.filter else "filter"
+            raise ConfigError(f"{where}.{exc.key}", exc.problem) from None
+        models.add(filt.model)
+    if len(models) > 1:
+        raise ConfigError("modules.left.model", f"both wheels must use the same measurement "
+                          f"model, got {', '.join(sorted(models))}")
+    names = [config.modules[s].name or s for s in MODULE_SIDES]
+    if names[0] == names[1]:
+        raise ConfigError("modules.right.name", f"{names[1]!r} is the left module's name too")
 
 
 def _sink_tables() -> set[str]:

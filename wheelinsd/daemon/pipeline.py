@@ -208,6 +208,11 @@ class Pipeline:
         self._running = False  # stale is judged only while `run()` runs the source
         self.stale = False
 
+    @property
+    def source_uri(self) -> str:
+        """The source as the start-up log and the systemd STATUS name it."""
+        return self.config.source.uri
+
     def capture_metadata(self) -> dict[str, Any]:
         """Metadata of every capture file: the source and the installation the filter runs
         with, every key (unset ones as "default"), so a replay of the file reproduces it."""
@@ -459,7 +464,7 @@ class Pipeline:
                             (signal.SIGHUP, self._rotate)):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, action)
-        log.info("daemon_started", source=self.config.source.uri,
+        log.info("daemon_started", source=self.source_uri,
                  publish=self.config.publish.address, rate_hz=self.config.publish.rate_hz,
                  record=self.config.record.dir or None,
                  model=self.core.config.model, outputs=[sink.name for sink in self.sinks])
@@ -468,7 +473,7 @@ class Pipeline:
             log.warning("installation", problem=warning)
         settle_heap()
         self._last_data, self._running = time.monotonic(), True
-        self.notifier.ready(f"started; source {self.config.source.uri}")
+        self.notifier.ready(f"started; source {self.source_uri}")
         health_task = asyncio.create_task(self._health_loop())
         consume = asyncio.create_task(self._consume())
         stopping = asyncio.create_task(self._stop.wait())

@@ -113,7 +113,10 @@ class Recorder:
         self.flush_s = flush_s
         self.poll_s = poll_s
         self.queue_chunks = queue_chunks
-        self.queue: collections.deque[tuple[int, bytes] | _Signal] = collections.deque()
+        self.queue: collections.deque[tuple[int, bytes, int] | _Signal] = collections.deque()
+        self.devices = 1
+        """Devices whose links go into one capture (format 2 when more than one, SPEC.md 9.2:
+        the metadata then lists them); set before `start`."""
         self._wake = threading.Event()
         self._os_write = write
         self.state = RecorderState.IDLE
@@ -145,13 +148,14 @@ class Recorder:
         self._thread = threading.Thread(target=self._run, name="wheelinsd-recorder", daemon=True)
         self._thread.start()
 
-    def submit(self, host_time_ns: int, data: bytes) -> None:
-        """Queue one chunk; never blocks (a full queue drops the chunk and counts it)."""
+    def submit(self, host_time_ns: int, data: bytes, device: int = 0) -> None:
+        """Queue one chunk (of `device`, an index into the metadata's `devices`); never blocks
+        (a full queue drops the chunk and counts it)."""
         if len(self.queue) >= self.queue_chunks:
             self.dropped_chunks += 1
             self.dropped_bytes += len(data)
             return
-        self.queue.append((host_time_ns, data))
+        self.queue.append((host_time_ns, data, device))
 
     def rotate(self) -> None:
         """Close the current file; the next chunk starts a new one (SIGHUP)."""
@@ -204,8 +208,8 @@ class Recorder:
                 if item is _ROTATE:
                     self._close_file()
                     continue
-                host_ns, data = item
-                self._write(host_ns, data, now)
+                host_ns, data, device = item
+                self._write(host_ns, data, now, device)
             if now >= next_flush:
                 next_flush = now + self.flush_s
                 self._drain(now)
@@ -214,7 +218,7 @@ class Recorder:
         self.lost_chunks += chunks
         self.lost_bytes += nbytes
 
-    def _write(self, host_ns: int, data: bytes, now: float) -> None:
+    def _write(self, host_ns: int, data: bytes, now: float, device: int = 0) -> None:
         failing = self.state == RecorderState.ERROR
         if failing and now < self._retry_at:
             self._lose(1, len(data))
@@ -228,7 +232,7 @@ class Recorder:
             return
         try:
             assert self._capture is not None
-            self._capture.write(host_ns, data)
+            self._capture.write(host_ns, data, device)
         except ValueError as exc:  # a chunk over MAX_RECORD: refused by the format
             self._lose(1, len(data))
             self.last_error = str(exc)
@@ -267,12 +271,13 @@ class Recorder:
         """A write failed after `done` bytes: keep the whole records, cut the rest, count it."""
         keep = 0
         kept = 0
+        head = _RECORD_HEAD + (2 if self.devices > 1 else 0)  # + the device index, u16
         if done >= len(self._header):
             edge = len(self._header)
             for size in self._sizes:
-                if edge + _RECORD_HEAD + size > done:
+                if edge + head + size > done:
                     break
-                edge += _RECORD_HEAD + size
+                edge += head + size
                 kept += 1
             keep = edge
         written = self._sizes[:kept]
@@ -310,7 +315,8 @@ class Recorder:
         self._fd = fd
         self._sink = _Sink()
         self._capture = CaptureWriter(self._sink, metadata={**self.metadata,
-                                                             "host_clock": host_clock()})
+                                                             "host_clock": host_clock()},
+                                      devices=self.devices)
         self._header = bytes(self._sink.data)
         self._sink.data.clear()
         self.current = path

@@ -24,6 +24,7 @@ BUILTIN: dict[str, str] = {
     "ble": "wheelinsd.sources.ble:BleSource",
     "replay": "wheelinsd.sources.replay:ReplaySource",
     "sim": "wheelinsd.sources.sim:SimSource",
+    "simpair": "wheelinsd.sources.sim_pair:SimPairSource",
 }
 
 _classes: dict[str, type[Source]] = {}
