@@ -14,11 +14,18 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from wheelinsd.core.dual import SIDES, DualCore
 from wheelinsd.core.pose import VehiclePose
 from wheelinsd.schema.status import FilterStatus
 
 DEG = math.pi / 180.0
+BEHIND_S = 0.05
+"""A wheel whose newest sample is this much older than the other's (10 samples at 200 Hz; the
+merger feeds both up to the same time, so only a silent module falls behind) is left out of
+the pose until the fusion declares it lost (after `max_gap_s`): its frozen state would pull the
+centre back by its speed times its silence."""
 
 
 @dataclasses.dataclass
@@ -46,6 +53,11 @@ class AxlePose:
                                p.std_heading_deg, dual.status, model, dual.status_reason)
         centre, cov, heading, var_h, wl = est
         weights = {"left": wl, "right": 1.0 - wl}
+        behind = [s for s in SIDES if weights[s] > 0.0 and t - poses[s].t_s > BEHIND_S]
+        if behind and len(behind) < len(SIDES):  # a silent wheel, not yet declared lost
+            s = next(x for x in SIDES if x not in behind)
+            centre, cov, heading, var_h = _alone(poses[s], -1.0 if s == "left" else 1.0, half)
+            weights = {x: float(x == s) for x in SIDES}
         used = {s: poses[s] for s in SIDES if weights[s] > 0.0
                 and dual.wheels[s].core.nav is not None}
         total = sum(weights[s] for s in used) or 1.0
@@ -85,6 +97,26 @@ class AxlePose:
             dual.status_reason if status != FilterStatus.NAVIGATING else "",
             (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])), float(cov[2, 2]),
             var_h / DEG ** 2, forward, var_fwd, yaw, var_yaw)
+
+
+def _alone(p: VehiclePose, sign: float, half: float
+           ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The axle centre one wheel's pose implies (its centre -/+ half a track across its
+    heading), the covariance (the heading's uncertainty swings the centre by half a track) and
+    the heading with its variance: `centre_estimate`'s terms for that wheel alone."""
+    psi = p.heading_deg * DEG
+    lat = np.array([-math.sin(psi), math.cos(psi)])
+    centre = np.array([p.north_m - sign * half * lat[0], p.east_m - sign * half * lat[1],
+                       p.down_m])
+    var_h = p.var_heading_deg2 * DEG ** 2 if math.isfinite(p.var_heading_deg2) else \
+        (p.std_heading_deg * DEG) ** 2
+    nn, ne, ee = p.cov_ne_m2 if all(map(math.isfinite, p.cov_ne_m2)) else (
+        p.std_north_m ** 2, 0.0, p.std_east_m ** 2)
+    swing = (half ** 2) * var_h * np.outer(lat, lat)
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = np.array([[nn, ne], [ne, ee]]) + swing
+    cov[2, 2] = p.var_down_m2 if math.isfinite(p.var_down_m2) else p.std_down_m ** 2
+    return centre, cov, psi, var_h
 
 
 def _wrap(a: float) -> float:

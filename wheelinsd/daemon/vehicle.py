@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import functools
+import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -160,11 +161,23 @@ def module_installation(config: DaemonConfig, side: str) -> Resolved:
 
 
 def module_configs(config: DaemonConfig, resolved: dict[str, Resolved]) -> dict[str, FilterConfig]:
-    """Each module's FilterConfig; errors name ``modules.SIDE.KEY`` (or ``filter.KEY``)."""
+    """Each module's FilterConfig; errors name ``modules.SIDE.KEY`` (or ``filter.KEY``).
+
+    ``[filter] initial_position_m`` is the axle centre's: each wheel centre starts a half track
+    to its side across ``initial_heading_deg`` (unless its own table gives its position)."""
+    assert config.vehicle.track_width_m is not None
+    half = 0.5 * config.vehicle.track_width_m
     out = {}
     for side in SIDES:
         try:
-            out[side] = resolved[side].config()
+            cfg = resolved[side].config()
+            if "initial_position_m" not in config.modules[side].filter:
+                psi = math.radians(cfg.initial_heading_deg)
+                sign = -1.0 if side == "left" else 1.0
+                n, e, d = cfg.initial_position_m
+                cfg = resolved[side].config(initial_position_m=[
+                    n - sign * half * math.sin(psi), e + sign * half * math.cos(psi), d])
+            out[side] = cfg
         except ConfigError as exc:
             where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
             raise ConfigError(f"{where}.{exc.key}", exc.problem) from None

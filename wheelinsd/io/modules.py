@@ -17,6 +17,8 @@ from firmware_protocol import CAPTURE_MAGIC, CaptureError, CaptureReader
 from wheelinsd.errors import UserError
 from wheelinsd.ingest import Ingest
 from wheelinsd.io.capture_files import READ_GROUP, CaptureData, open_capture
+from wheelinsd.io.timeline import METHOD as TIMELINE_METHOD
+from wheelinsd.io.timeline import HostTimeline
 
 SIDES = ("left", "right")
 
@@ -93,6 +95,20 @@ def _track(name: str, meta: dict) -> tuple[float, str]:
     return float(value), str(vehicle.get("from", "capture"))  # type: ignore[union-attr]
 
 
+def _timelines(name: str, meta: dict, devices: int) -> list[HostTimeline] | None:
+    """A capture the daemon recorded (metadata `timeline.method` = host_receive): one
+    `HostTimeline` per device, the live daemon's mapping of its clock to the host receive clock;
+    None for the other captures (their devices' `time_origin_s` place them)."""
+    spec = meta.get("timeline")
+    if not isinstance(spec, dict) or spec.get("method") != TIMELINE_METHOD:
+        return None
+    epoch = spec.get("epoch_ns")
+    if not isinstance(epoch, int) or isinstance(epoch, bool):
+        raise UserError(f"{name}: metadata timeline.epoch_ns: {epoch!r} is not valid, expected the "
+                        "host monotonic ns the times count from")
+    return [HostTimeline(epoch) for _ in range(devices)]
+
+
 def load_modules(path: str | os.PathLike) -> MultiCapture:
     """Read every module of a multi-device capture; errors raise UserError naming the file."""
     name = os.fspath(path)
@@ -108,8 +124,13 @@ def load_modules(path: str | os.PathLike) -> MultiCapture:
             sizes = [0] * len(entries)
             arrays: list[list[np.ndarray]] = [[] for _ in entries]
             spans: list[list[int]] = [[] for _ in entries]
+            mapped = _timelines(name, meta, len(entries))
             for device, host_ns, data in reader.device_records():
                 spans[device].append(host_ns)
+                if mapped is not None:  # each chunk's samples by its own receive stamp
+                    arrays[device].append(mapped[device].map_array(
+                        host_ns, ingests[device].feed(data)))
+                    continue
                 groups[device].append(data)
                 sizes[device] += len(data)
                 if sizes[device] >= READ_GROUP:
@@ -118,6 +139,8 @@ def load_modules(path: str | os.PathLike) -> MultiCapture:
             for i, ing in enumerate(ingests):
                 arrays[i].append(ing.feed(b"".join(groups[i])))
                 arrays[i].append(ing.flush())
+                if mapped is not None and spans[i]:
+                    mapped[i].map_array(spans[i][-1], arrays[i][-1])
             truncated = reader.truncated_bytes
         file_bytes = os.path.getsize(path)
     except CaptureError as exc:
