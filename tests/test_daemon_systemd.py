@@ -69,7 +69,8 @@ def test_example_config_is_valid_and_documented():
     assert config.source.uri.startswith("serial://") and config.publish.rate_hz == 50.0
     assert not config.publish.allow_remote and config.record.dir == "/var/lib/wheelinsd/captures"
     data = tomllib.loads(path.read_text())
-    assert set(data) == {"source", "publish", "record", "log", "filter"}
+    assert set(data) == {"source", "publish", "record", "log", "filter", "vehicle"}
+    assert config.modules == {}  # [vehicle] shows its keys; it is used with [modules.*] only
 
 
 def test_units_talk_to_localhost_only_and_may_open_a_pty():

@@ -59,7 +59,7 @@ def test_a_toy_source_parameters_are_checked_and_named(toy, capsys):
 
 
 def test_an_unknown_scheme_lists_every_registered_one(toy):
-    with pytest.raises(UserError, match="expected one of serial, ble, replay, sim, toy"):
+    with pytest.raises(UserError, match="expected one of serial, ble, replay, sim, simpair, toy"):
         parse_source_uri("can://vcan0")
 
 
@@ -69,5 +69,5 @@ def test_an_entry_point_adds_a_source(monkeypatch):
                         lambda group: [ep] if group == registry.ENTRY_POINT_GROUP else [])
     monkeypatch.setattr(registry, "_loaded", False)
     monkeypatch.setattr(registry, "_classes", {})
-    assert registry.schemes() == ("serial", "ble", "replay", "sim", "toy")
+    assert registry.schemes() == ("serial", "ble", "replay", "sim", "simpair", "toy")
     assert parse_source_uri("toy://loops?seconds=1").options == ToySource.Params(seconds=1.0)

@@ -92,7 +92,8 @@ def test_serial_round_trip(baud, path):
 
 
 def _uri(scheme, query):
-    target = {"serial": "/dev/ttyUSB0", "ble": "x", "replay": "x.wcap", "sim": "loops"}[scheme]
+    target = {"serial": "/dev/ttyUSB0", "ble": "x", "replay": "x.wcap", "sim": "loops",
+              "simpair": "loops/left"}[scheme]
     return f"{scheme}://{target}?{query}"
 
 

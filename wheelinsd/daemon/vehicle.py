@@ -193,7 +193,7 @@ class _Sources(Source):
         super().__init__(",".join(f"{s}={src.name}" for s, src in sources.items()))
         self.sources = sources
 
-    @property  # type: ignore[override]
+    @property
     def state(self) -> str:
         states = [src.state for src in self.sources.values()]
         for state in ("disconnected", "connecting", "idle"):
@@ -245,7 +245,10 @@ class _CoreView:
     @property
     def counters(self) -> dict[str, int]:
         wheels = [w.core.counters for w in self.feed.core.wheels.values()]
-        summed = {k: sum(int(c[k]) for c in wheels) for k in wheels[0]}  # type: ignore[literal-required]
+        summed: dict[str, int] = {}
+        for counters in wheels:
+            for k, v in counters.items():
+                summed[k] = summed.get(k, 0) + int(v)  # type: ignore[call-overload]
         return {**summed, **self.feed.core.counters}
 
     def pose(self) -> VehiclePose:
@@ -284,7 +287,7 @@ class VehiclePipeline(Pipeline):
                 self.feed.ingests[s].on_ack = functools.partial(self._module_ack, s)
         super().__init__(config, source=_Sources(self.module_sources), notifier=notifier)
         self.installation = _Installations(self.resolved)  # type: ignore[assignment]
-        self.core = _CoreView(self.feed)
+        self.core = _CoreView(self.feed)  # type: ignore[assignment]
         self.schedule = self.feed.schedule
         if self.recorder is not None:
             self.recorder.devices = len(SIDES)
@@ -346,7 +349,7 @@ class VehiclePipeline(Pipeline):
             started=self.started, source=self.source.describe(), samples=self.samples,
             rate_hz=self._rate.read(self.samples), nominal_hz=2 * nominal,
             ingest=summed,  # type: ignore[arg-type]
-            core=self.core.counters,  # type: ignore[arg-type]
+            core=self.core.counters,
             filter_status=pose_status,
             recorder=self.recorder.describe() if self.recorder else None,
             publisher=self.publisher.describe(), pipeline_errors=self.pipeline_errors,

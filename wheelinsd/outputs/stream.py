@@ -35,9 +35,10 @@ if TYPE_CHECKING:
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29470
 """The daemon's default publish address, `udp://127.0.0.1:29470`."""
-SCHEMA = (1, 2)
+SCHEMA = (1, 3)
 """1.1 added the handshake's `cookie` and `refused`, the pose's `status_reason` and the status
-`stale`; 1.2 added the pose's covariances, body twist and `pitch_deg` = NaN (not estimated)."""
+`stale`; 1.2 added the pose's covariances, body twist and `pitch_deg` = NaN (not estimated);
+1.3 the health's `wheels` (a vehicle with two modules)."""
 STATUSES = ("aligning", "navigating", "degraded", "fault", "stale")
 CONTROL_KINDS = ("subscribe", "unsubscribe")
 """Consumer to daemon."""
@@ -211,6 +212,16 @@ class Health(Envelope, tag="health", kw_only=True):
         "`commands_timed_out`, `commands_abandoned` (pending when the link dropped), "
         "`command_retries`, `frames_sent`, `acks_busy`, `acks_stale` (duplicate or late ACKs), "
         "`acks_unknown` (ACKs matching no command)")] = {}
+    wheels: Annotated[dict[str, dict[str, Any]], _doc(
+        "a vehicle with two wheel modules only (docs/daemon.md, \"Two modules\"; then the "
+        "counters above are both modules' sums and `filter_status` the vehicle pose's): per "
+        "side (`left`, `right`) `module` (its name), `source` (as `source` above), `lost` "
+        "(silent: the pose goes on from the other wheel), `losses` (times declared silent), "
+        "`samples` (fed to the fusion), `held_samples` (waiting for the other module), "
+        "`late_samples` (arrived for a time already fused: dropped), `filter_status` and "
+        "`filter_status_reason` (its own wheel filter's), `crc_errors`, `bytes_skipped`, "
+        "`seq_gaps`, `sample_gaps`, `rejected_updates`, `timeline_offset_s` (its device clock "
+        "to the host receive clock, s; null before a sample) and `timeline_steps`. Since 1.3")] = {}
 
 
 class Subscribe(Envelope, tag="subscribe", kw_only=True):
