@@ -93,6 +93,19 @@ def test_a_bad_vehicle_config_is_refused_naming_its_key(tmp_path, change, key):
     assert err.value.key == key, str(err.value)
 
 
+def test_the_example_vehicle_config_opens_two_simulated_modules():
+    from wheelinsd.daemon.vehicle import VehiclePipeline
+
+    config = daemon_config.load(ROOT / "configs" / "two-wheels.toml")
+    pipeline = VehiclePipeline(config)
+    assert [src.name for src in pipeline.module_sources.values()] == [
+        "simpair://t-track/left", "simpair://t-track/right"]
+    assert pipeline.capture_metadata()["vehicle"]["track_width_m"] == 0.4
+    # each wheel's installation is its simulated module's (the left one 0.3 % larger)
+    radius = {s: c.wheel_radius_m for s, c in pipeline.feed.configs.items()}
+    assert radius["left"] == pytest.approx(1.003 * radius["right"])
+
+
 def test_run_exits_2_on_a_bad_vehicle_config(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace("track_width_m = 1.49", ""))
@@ -234,9 +247,13 @@ def test_two_modules_live_one_silent_then_back_and_the_recording_replays_the_pos
     collector.close()
     stopped = daemon.wait_event("daemon_stopped")
 
+    from wheelinsd.outputs import stream
+
     poses = sorted(collector.kind("pose"), key=lambda m: m["seq"])
     health = collector.kind("health")
     final = health[-1]
+    for message in (final, poses[-1]):
+        stream.check(message)  # the schema's own Structs (health `wheels` since 1.3)
     assert set(final["wheels"]) == {"left", "right"}
     assert final["wheels"]["left"]["module"] == "rear-left"
     assert final["wheels"]["left"]["losses"] >= 1  # (either may also be, while starting)

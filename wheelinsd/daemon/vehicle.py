@@ -114,6 +114,7 @@ class VehicleFeed:
         out: dict[str, dict[str, Any]] = {}
         dual, merger = self.core, self.merger
         held = merger.held()
+        reasons = dual.status_reason.split(",")
         for s in SIDES:
             core = dual.wheels[s].core
             ing = self.ingests[s].counters
@@ -121,7 +122,9 @@ class VehicleFeed:
             out[s] = {
                 "module": names[s],
                 "source": sources[s].describe() if sources else {},
-                "lost": bool(merger.lost[s] or s in dual._lost),
+                "device_session": (sources[s].session.describe()  # type: ignore[union-attr]
+                                   if sources and sources[s].session else {"state": "off"}),
+                "lost": bool(merger.lost[s] or f"module_lost:{s}" in reasons),
                 "losses": self.losses[s],
                 "samples": merger.samples[s],
                 "held_samples": held[s],
@@ -274,6 +277,7 @@ class VehiclePipeline(Pipeline):
             raise ConfigError("modules", "a vehicle needs [modules.left], [modules.right] and "
                               "vehicle.track_width_m")
         self.names = {s: config.modules[s].name or s for s in SIDES}
+        self._infos: dict[str, Any] = {}
         self.resolved = {s: module_installation(config, s) for s in SIDES}
         configs = module_configs(config, self.resolved)
         self.epoch_ns = time.monotonic_ns()
@@ -324,6 +328,10 @@ class VehiclePipeline(Pipeline):
         self._chunk_ns = host_ns
         try:
             n = self.feed.handle(side, host_ns, data)
+            info = self.feed.ingests[side].device_info
+            if info is not self._infos.get(side):
+                self._infos[side] = info
+                self._device_convention_of(side)
         except Exception:
             self._error()
             return
@@ -333,6 +341,16 @@ class VehiclePipeline(Pipeline):
             if self.stale:
                 self.stale = False
                 log.info("data_resumed", module=side)
+
+    def _device_convention_of(self, side: str) -> None:
+        """A module's DeviceInfo that states a sample convention other than the one its wheel
+        filter runs with is logged (the one-module daemon rebuilds its core instead; here both
+        wheels would have to align again): set `imu_sample` in [modules.SIDE] to match."""
+        info = self._infos.get(side)
+        stated = None if info is None else info.imu_sample
+        configured = self.feed.configs[side].imu_sample
+        if stated is not None and stated != configured:
+            log.warning("imu_sample_mismatch", module=side, device=stated, configured=configured)
 
     def health_fields(self) -> dict[str, Any]:
         """The single daemon's health figures over both modules (counters summed, the

@@ -215,7 +215,8 @@ class Health(Envelope, tag="health", kw_only=True):
     wheels: Annotated[dict[str, dict[str, Any]], _doc(
         "a vehicle with two wheel modules only (docs/daemon.md, \"Two modules\"; then the "
         "counters above are both modules' sums and `filter_status` the vehicle pose's): per "
-        "side (`left`, `right`) `module` (its name), `source` (as `source` above), `lost` "
+        "side (`left`, `right`) `module` (its name), `source` and `device_session` (as above), "
+        "`lost` "
         "(silent: the pose goes on from the other wheel), `losses` (times declared silent), "
         "`samples` (fed to the fusion), `held_samples` (waiting for the other module), "
         "`late_samples` (arrived for a time already fused: dropped), `filter_status` and "
