@@ -60,7 +60,10 @@ class Link:
             delay = (start_ns + host_ns - first - time.monotonic_ns()) / 1e9
             if delay > 0:
                 time.sleep(delay)
-            os.write(self.master, data)
+            try:
+                os.write(self.master, data)
+            except OSError:  # closed at the end of the run
+                return
 
     def close(self) -> None:
         self.stop.set()

@@ -21,6 +21,7 @@ import asyncio
 import dataclasses
 import functools
 import math
+import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -81,7 +82,11 @@ class VehicleFeed:
             self.first_host = host_ns
         self.last_host[side] = host_ns
         merger = self.merger
-        if merger.lost[side]:
+        if rows:
+            merger.push(side, self.timelines[side].map_rows(host_ns, rows))
+        if merger.lost[side] and merger.last_t[side] > merger.frontier:
+            # back with samples the fusion can still take (a restarted module's first ones
+            # map into the past until its timeline steps: waiting for it would stall the pose)
             merger.lost[side] = False
             log.info("module_back", module=side, t_s=round(merger.frontier, 3))
         for other in SIDES:
@@ -92,8 +97,6 @@ class VehicleFeed:
                 self.losses[other] += 1
                 log.warning("module_silent", module=other, silent_s=round((host_ns - ref) * 1e-9,
                                                                             3))
-        if rows:
-            merger.push(side, self.timelines[side].map_rows(host_ns, rows))
         merger.release()
 
     def finish(self, side: str) -> None:
@@ -272,7 +275,13 @@ class VehiclePipeline(Pipeline):
     def __init__(self, config: DaemonConfig, sources: dict[str, Source] | None = None,
                  notifier: Notifier | None = None) -> None:
         from firmware_protocol import DeviceSession
+        from wheelinsd.core import kernels
 
+        # The merger feeds the cores a few rows at a time: the compiled strapdown kernel (same
+        # bits, kernels.py) buys no CPU there and would load numba's LLVM (+61 MB RSS; 60 s of
+        # two modules: 2.30 s CPU in Python against 2.48 s with it, docs/daemon.md). An
+        # explicit WHEELINSD_KERNEL stays as set.
+        os.environ.setdefault(kernels.ENV, "python")
         if sorted(config.modules) != sorted(SIDES) or config.vehicle.track_width_m is None:
             raise ConfigError("modules", "a vehicle needs [modules.left], [modules.right] and "
                               "vehicle.track_width_m")
