@@ -381,6 +381,7 @@ class VehiclePipeline(Pipeline):
             recorder=self.recorder.describe() if self.recorder else None,
             publisher=self.publisher.describe(), pipeline_errors=self.pipeline_errors,
             filter_status_reason=self._last_reason, session=None)
+        fields["samples"] = sum(self.feed.merger.samples.values())  # stepped (rate: received)
         fields["outputs"] = self.describe_outputs()
         fields["wheels"] = self.feed.wheel_health(self.names, self.module_sources)
         return fields
