@@ -5,6 +5,9 @@
 - the host timeline: two drifting device clocks with link latency land on one timeline within
   the latency's spread; a restarted module's clock is stepped, never run backwards;
 - the merger: the same samples cut into chunks at random give `DualCore.run`'s bits;
+- two serial links (ptys fed the two-wheel simulator's bytes at the real rate): the modules land
+  on one timeline by their real receive stamps, the fused pose follows the truth, and equals an
+  offline drive of the recording;
 - end to end (a real process, two simulated modules, loopback UDP): the poses received equal an
   offline drive of the daemon's own recording through the same feed, bit for bit; the left
   module silent for 8 s mid-run: the pose goes on (degraded, `module_lost:left`, per-wheel
@@ -18,11 +21,12 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
 import pytest
-from test_daemon_e2e import ROOT, Collector, Daemon, _reap  # noqa: F401 - _reap: autouse
+from test_daemon_e2e import ROOT, Collector, Daemon, Pty, _reap  # noqa: F401 - _reap: autouse
 
 from wheelinsd.core.config import FilterConfig
 from wheelinsd.core.dual import SIDES, AxleConfig, DualCore
@@ -306,3 +310,75 @@ def test_two_modules_live_one_silent_then_back_and_the_recording_replays_the_pos
     assert track.t_s[0] == pytest.approx(offline[0]["t_dev_s"], abs=0.03)
     k = np.searchsorted(track.t_s, t[-1]) - 1
     assert math.hypot(track.north_m[k] - north[-1], track.east_m[k] - east[-1]) < 0.5
+
+
+def test_two_serial_links_on_the_host_clock_follow_the_truth_and_replay_bit_for_bit(tmp_path):
+    """Real receive stamps: each pty gets its module's frames at their pace (sim time 17-27 s:
+    the end of the standstill, then driving), so the daemon's host timeline, not the
+    simulator, puts the two clocks together."""
+    import msgpack
+
+    from wheelinsd.daemon.vehicle import replay_capture
+    from wheelinsd.outputs.stream import pose_message
+    from wheelinsd.sim.transport import HOST_T0_NS
+    from wheelinsd.sim.two_wheels import simulate_pair
+
+    pair = simulate_pair("stop-and-go", seed=1, duration=27.0)
+    chunks = {}
+    for s in SIDES:  # the DeviceInfo the module sends on connecting (its chip axes), then data
+        (info, *link) = pair.runs[s].chunks(batch=1)
+        data = [(h, d) for h, d in link if 17e9 <= h - HOST_T0_NS < 27e9]
+        chunks[s] = [(data[0][0] - 50_000_000, info[1]), *data]
+    ptys = {s: Pty(tmp_path / f"tty{s}") for s in SIDES}
+    path = tmp_path / "vehicle.toml"
+    path.write_text(f"""
+[vehicle]
+track_width_m = {pair.track_width_m}
+[filter]
+initial_heading_deg = -45.0
+[publish]
+stale_timeout_s = 3600
+[record]
+dir = "{tmp_path / 'caps'}"
+""" + "".join(f"""[modules.{s}]
+source = "serial://{ptys[s].link}?baud=921600"
+""" + "".join(f"{k} = {list(v) if isinstance(v, tuple) else repr(v)}\n"
+              for k, v in pair.installation(s).items()).replace("'", '"') for s in SIDES))
+    daemon = Daemon("--config", str(path))
+    for s in SIDES:
+        daemon.wait_event("source_state", state="connected", source=f"serial://{ptys[s].link}")
+    collector = Collector(daemon.url)
+    collector.wait(lambda c: c.kind("health"))
+    writers = [threading.Thread(target=ptys[s].write, args=(chunks[s], 1.0)) for s in SIDES]
+    for w in writers:
+        w.start()
+    for w in writers:
+        w.join()
+    collector.wait(lambda c: c.kind("pose") and c.kind("pose")[-1]["t_dev_s"]
+                   > max(p["t_dev_s"] for p in c.kind("pose")[:1]) + 9.0)
+    assert daemon.stop() == 0
+    time.sleep(0.3)
+    collector.close()
+    for pty in ptys.values():
+        pty.unplug()
+
+    poses = sorted(collector.kind("pose"), key=lambda m: m["seq"])
+    final = collector.kind("health")[-1]
+    offsets = {s: final["wheels"][s]["timeline_offset_s"] for s in SIDES}
+    # both clocks start at their first sample (17.0 s of simulated time): one offset
+    assert abs(offsets["left"] - offsets["right"]) < 0.01, offsets
+    assert poses[-1]["status"] == "navigating" and poses[-1]["distance_m"] > 5.0, (poses[-1]["status_reason"], poses[-1]["distance_m"], offsets, final["wheels"])
+    t0 = offsets["right"] - 17.0  # host timeline time of simulated time 0
+    end = poses[-1]
+    i = int(np.searchsorted(pair.truth.t_s, end["t_dev_s"] - t0))
+    err = math.hypot(end["pos_ned_m"][0] - pair.truth.north_m[i],
+                     end["pos_ned_m"][1] - pair.truth.east_m[i])
+    assert err < 3.0 * math.hypot(*end["std_pos_ned_m"][:2]), err
+
+    (capture,) = sorted((tmp_path / "caps").glob("*.wcap"))
+    offline = [pose_message(p, k, 0) for k, p in
+               enumerate(replay_capture(capture, daemon_config.load(path)))]
+    assert len(poses) > 0.8 * len(offline)
+    for message in poses:
+        want = {k: v for k, v in offline[message["seq"]].items() if k != "host_ns"}
+        assert msgpack.packb({k: message[k] for k in want}) == msgpack.packb(want)

@@ -9,13 +9,17 @@ at host time ``h >= t + offset`` (the link's latency is never negative), so the 
 smallest latency; the same kind of link on both modules gives nearly the same smallest latency.
 
 `HostTimeline.map` applies ``t + offset`` with the offset following that windowed minimum
-(`WINDOW_S` of host time, so it follows the crystals' drift) by slewing at most `MAX_SLEW`
-seconds per second (the sample spacing changes by at most 0.1 %, and times never go backwards),
-and by a step forward when the minimum is more than `STEP_S` above it for a whole window (the
-device clock fell behind the host: a module that restarted, whose clock resumes from where it
-was). It is causal and depends only on the chunks' host stamps and bytes, so the live daemon
-and a reader of its capture (`wheelinsd.io.modules.load_modules`) compute the same times, bit
-for bit. docs/daemon.md, "Two modules".
+(`WINDOW_S` of host time) by slewing at most `MAX_SLEW` seconds per second, and by a step
+forward when the minimum over the last `STEP_WINDOW_S` is more than `STEP_S` above it (the device
+clock fell behind the host: a module that restarted, whose clock resumes from where it was).
+Slow on purpose: a wheel filter integrates its gyro over the mapped sample spacing, so an offset
+change of d while the wheel spins at w turns its attitude by w d (1 ms at a car wheel's
+100 rad/s is 0.1 rad). The offset should therefore follow only the crystals' drift (up to about
+100 ppm between two modules, which the slew covers twice over), not each change of the link's
+latency: over 10 s a USB or BLE link delivers hundreds of chunks, so the minimum is steady, and
+it lags a 50 ppm drift by 0.5 ms. It is causal and depends only on the chunks' host stamps and
+bytes, so the live daemon and a reader of its capture (`wheelinsd.io.modules.load_modules`)
+compute the same times, bit for bit. docs/daemon.md, "Two modules".
 """
 
 from __future__ import annotations
@@ -26,15 +30,17 @@ import numpy as np
 
 METHOD = "host_receive"
 """The capture metadata's `timeline.method` for times mapped by `HostTimeline`."""
-WINDOW_S = 2.0
-"""Host seconds over which the smallest receive delay is taken: ~100 chunks of a USB link, so
-one of them comes through with the link's smallest latency; a 100 ppm crystal drifts 0.2 ms."""
-MAX_SLEW = 1e-3
-"""Largest change of the offset per second of samples (1000 ppm, ten times a poor crystal):
-integrating a sample interval 0.1 % long is far below the IMU's own scale errors."""
+WINDOW_S = 10.0
+"""Host seconds over which the smallest receive delay is taken: hundreds of chunks of a USB or
+BLE link, so one came through with the link's smallest latency; lags a 50 ppm drift by 0.5 ms."""
+MAX_SLEW = 2e-4
+"""Largest change of the offset per second of samples (200 ppm: twice two poor crystals'
+difference; the sample spacing changes by 0.02 % at most, never backwards)."""
 STEP_S = 0.25
-"""A windowed minimum this far above the offset (longer than any latency of a live link, far
-more than drift) is a device clock that fell behind: the offset steps forward to it."""
+"""A short-window minimum this far above the offset (longer than any latency of a live link,
+far more than drift) is a device clock that fell behind: the offset steps forward to it."""
+STEP_WINDOW_S = 2.0
+"""The window of that test: a restarted module's samples map into the past this long."""
 
 
 class HostTimeline:
@@ -45,35 +51,40 @@ class HostTimeline:
         self.offset: float | None = None
         self.steps = 0
         self._window: collections.deque[tuple[float, float]] = collections.deque()
+        self._short: collections.deque[tuple[float, float]] = collections.deque()
         self._last_t: float | None = None
 
-    def target(self, host_ns: int, newest_t: float) -> float:
+    def _observe(self, host_ns: int, newest_t: float) -> tuple[float, float]:
         """Take one chunk's receive stamp and its newest sample's device time; return the
-        smallest receive delay over the window."""
+        smallest receive delay over `WINDOW_S` and over `STEP_WINDOW_S`."""
         host_s = (host_ns - self.epoch_ns) * 1e-9
         delay = host_s - newest_t
-        window = self._window
-        while window and window[-1][1] >= delay:
-            window.pop()
-        window.append((host_s, delay))
-        while window[0][0] < host_s - WINDOW_S:
-            window.popleft()
-        return window[0][1]
+        out = []
+        for window, span in ((self._window, WINDOW_S), (self._short, STEP_WINDOW_S)):
+            while window and window[-1][1] >= delay:
+                window.pop()
+            window.append((host_s, delay))
+            while window[0][0] < host_s - span:
+                window.popleft()
+            out.append(window[0][1])
+        return out[0], out[1]
 
     def map_times(self, host_ns: int, times: list[float]) -> list[float]:
         """The host-timeline times of one chunk's samples (device times, ascending)."""
         if not times:
             return []
-        target = self.target(host_ns, times[-1])
+        target, recent = self._observe(host_ns, times[-1])
         offset = self.offset
         last = self._last_t
+        if offset is not None and recent - offset > STEP_S:
+            offset = target = recent
+            self._window.clear()
+            self._window.append(self._short[-1])
+            self.steps += 1
         out = []
         for t in times:
             if offset is None:
                 offset = target
-            elif target - offset > STEP_S:
-                offset = target
-                self.steps += 1
             else:
                 dt = t - last if last is not None else 0.0
                 limit = MAX_SLEW * dt if dt > 0.0 else 0.0
@@ -100,4 +111,5 @@ class HostTimeline:
 
 def describe() -> dict[str, object]:
     """The method and its constants, for a capture's metadata (`timeline`)."""
-    return {"method": METHOD, "window_s": WINDOW_S, "max_slew": MAX_SLEW, "step_s": STEP_S}
+    return {"method": METHOD, "window_s": WINDOW_S, "max_slew": MAX_SLEW, "step_s": STEP_S,
+            "step_window_s": STEP_WINDOW_S}
