@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_daemon_e2e import ROOT, Collector, Daemon, Pty, _reap  # noqa: F401 - _reap: autouse
 
 from wheelinsd.core.config import FilterConfig
@@ -165,6 +167,25 @@ def test_host_timeline_rows_and_arrays_give_the_same_bits():
         got = a.map_rows(host, rows.tolist())
         want = b.map_array(host, rows.copy())
         assert np.array_equal(np.array(got), want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 8), st.floats(1e-4, 0.05), st.floats(0.0, 3.0)),
+                min_size=1, max_size=80))
+def test_host_timeline_never_runs_backwards_whatever_the_stamps(chunks):
+    """Any chunk sizes, sample spacings and receive delays (restarts and stalls included):
+    the mapped times rise strictly, as the device times do, and never slower than the slew."""
+    from wheelinsd.io.timeline import MAX_SLEW, HostTimeline
+
+    tl, t, host, out, dev = HostTimeline(0), 0.0, 0, [], []
+    for n, spacing, delay in chunks:
+        times = [t + spacing * (k + 1) for k in range(n)]
+        t = times[-1]
+        host = max(host, int((t + delay) * 1e9))
+        out += tl.map_times(host, times)
+        dev += times
+    steps = np.diff(out) / np.diff(dev) if len(out) > 1 else np.ones(1)
+    assert np.all(steps >= 1.0 - MAX_SLEW - 1e-9)
 
 
 def _pair_configs(pair) -> dict[str, FilterConfig]:
@@ -367,7 +388,8 @@ source = "serial://{ptys[s].link}?baud=921600"
     offsets = {s: final["wheels"][s]["timeline_offset_s"] for s in SIDES}
     # both clocks start at their first sample (17.0 s of simulated time): one offset
     assert abs(offsets["left"] - offsets["right"]) < 0.01, offsets
-    assert poses[-1]["status"] == "navigating" and poses[-1]["distance_m"] > 5.0, (poses[-1]["status_reason"], poses[-1]["distance_m"], offsets, final["wheels"])
+    assert poses[-1]["status"] == "navigating", poses[-1]["status_reason"]
+    assert poses[-1]["distance_m"] > 5.0
     t0 = offsets["right"] - 17.0  # host timeline time of simulated time 0
     end = poses[-1]
     i = int(np.searchsorted(pair.truth.t_s, end["t_dev_s"] - t0))

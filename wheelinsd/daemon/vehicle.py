@@ -18,7 +18,6 @@ module source. docs/daemon.md, "Two modules".
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import functools
 import math
 import os
@@ -429,16 +428,18 @@ def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
 
     with open_capture(path) as reader:
         meta = dict(reader.metadata)
+    timeline = meta.get("timeline")
+    if not isinstance(timeline, dict) or not isinstance(timeline.get("epoch_ns"), int):
+        raise UserError(f"{path}: not recorded by the two-module daemon (no metadata "
+                        "timeline.epoch_ns)")
     resolved = {s: module_installation(config, s) for s in SIDES}
     poses: list[VehiclePose] = []
-    holder: list[VehicleFeed] = []
     assert config.vehicle.track_width_m is not None
     feed = VehicleFeed(module_configs(config, resolved), config.vehicle.track_width_m,
-                       int(meta["timeline"]["epoch_ns"]), config.publish.rate_hz,
-                       config.vehicle.module_timeout_s, lambda: poses.append(holder[0].pose()))
-    holder.append(feed)
+                       timeline["epoch_ns"], config.publish.rate_hz,
+                       config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()))
     for side, host_ns, data in replay_records(path):
         feed.handle(side, host_ns, data)
     for side in SIDES:
         feed.finish(side)
-    return [dataclasses.replace(p) for p in poses]
+    return poses
