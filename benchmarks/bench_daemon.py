@@ -19,6 +19,7 @@ writer thread, no pty.
     python -m benchmarks daemon
     python -m benchmarks.bench_daemon --seconds 300
     python -m benchmarks.bench_daemon --seconds 60 --source sim
+    python -m benchmarks.bench_daemon --seconds 60 --live-only --tree /tmp/base   # A/B
 """
 
 from __future__ import annotations
@@ -30,16 +31,23 @@ import json
 import os
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 import tty
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from benchmarks.bench_latency import ROOT, LiveRig, free_port, in_process, loop_frames
+from benchmarks.bench_latency import (
+    ROOT,
+    LiveRig,
+    daemon_process,
+    free_port,
+    in_process,
+    loop_frames,
+)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -138,15 +146,14 @@ def _drain(sock: socket.socket) -> None:
 class SimRig:
     """`wheelinsd run --source sim://loops` (the simulator in the daemon, at its real rate)."""
 
-    def __init__(self, seconds: float) -> None:
+    def __init__(self, seconds: float, tree: Path = ROOT) -> None:
         self.seconds = seconds
         self.port = free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="wheelinsd-bench-")
-        args = [sys.executable, "-m", "wheelinsd", "run", "--source",
-                f"sim://loops?duration={seconds + 10.0:g}", "--publish", f"udp://127.0.0.1:{self.port}",
+        args = ["run", "--source", f"sim://loops?duration={seconds + 10.0:g}",
+                "--publish", f"udp://127.0.0.1:{self.port}",
                 "--rate", "50", "--log-format", "json", "--record", self.tmp.name]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
+        self.proc = daemon_process(args, tree)
         self.connected = threading.Event()
         threading.Thread(target=self._log, daemon=True).start()
         if not self.connected.wait(60):
@@ -219,12 +226,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--source", choices=("pty", "sim"), default="pty",
                         help="pty: simulator bytes written into a pty at 200 Hz (a serial "
                              "device); sim: the daemon's own sim:// source")
+    parser.add_argument("--tree", type=Path, default=ROOT,
+                        help="run the daemon of this source tree (another revision's `git "
+                             "archive`) with this interpreter, to compare; default this one")
+    parser.add_argument("--live-only", action="store_true",
+                        help="print the live figures only, not this tree's in-process breakdown")
     args = parser.parse_args(argv or [])
     rig: LiveRig | SimRig
+    tree = args.tree.resolve()
     if args.source == "sim":
-        rig = SimRig(args.seconds + 1.0)
+        rig = SimRig(args.seconds + 1.0, tree)
     else:
-        rig = LiveRig(args.seconds + 1.0, per_write=args.per_write)
+        rig = LiveRig(args.seconds + 1.0, per_write=args.per_write, tree=tree)
     pid = rig.proc.pid
     client = Client(f"udp://127.0.0.1:{rig.port}", timeout_s=10.0)
     count = [0]
@@ -257,6 +270,9 @@ def main(argv: list[str] | None = None) -> None:
           f"max {max(r for _, r in rss):.1f} MB, end {rss[-1][1]:.1f} MB (target < 100 MB)")
     print("RSS over time: " + ", ".join(f"{t:.0f}s {r:.1f}" for t, r in rss))
     print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"daemon tree: {tree}")
+    if args.live_only:
+        return
     part = min(args.seconds, 20.0)
     warm, cold = pipeline_share(part, 0.0), pipeline_share(part, 0.005)
     floor = bare_loop_share(part)

@@ -10,6 +10,7 @@ process that only sleeps shows how often the machine itself stalls (a shared VM 
 
     python -m benchmarks latency                    # 30 s
     python -m benchmarks.bench_latency --seconds 60
+    python -m benchmarks.bench_latency --tree /tmp/base --live-only   # another revision's daemon
 """
 
 from __future__ import annotations
@@ -41,6 +42,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def daemon_process(args: list[str], tree: Path = ROOT) -> subprocess.Popen[str]:
+    """`python -m wheelinsd ARGS` with the package of `tree` (this one by default; another
+    revision's `git archive` to compare, run with this interpreter), JSON logs on its stdout."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    return subprocess.Popen([sys.executable, "-m", "wheelinsd", *args], cwd=tree, env=env,
+                            stdout=subprocess.PIPE, text=True)
+
+
 def loop_frames(seconds: float) -> list[tuple[int, bytes]]:
     """The simulator's `loops` run as a live module sends it: (host ns, one frame) per sample."""
     from wheelinsd.sim import simulate
@@ -52,7 +61,7 @@ class LiveRig:
     """A pty, a `wheelinsd run` on its slave side, and simulator bytes to play into it."""
 
     def __init__(self, seconds: float, rate_hz: float = 50.0, record: bool = True,
-                 per_write: int = 1) -> None:
+                 per_write: int = 1, tree: Path = ROOT) -> None:
         from wheelinsd.ingest import Ingest
 
         frames = loop_frames(seconds)
@@ -65,12 +74,10 @@ class LiveRig:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.port = free_port()
-        args = [sys.executable, "-m", "wheelinsd", "run", "--source",
-                f"serial://{os.ttyname(self.slave)}?baud=921600", "--publish",
+        args = ["run", "--source", f"serial://{os.ttyname(self.slave)}?baud=921600", "--publish",
                 f"udp://127.0.0.1:{self.port}", "--rate", str(rate_hz), "--log-format", "json"]
         args += ["--record", self.tmp.name] if record else ["--no-record"]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
+        self.proc = daemon_process(args, tree)
         self.lines: list[str] = []
         threading.Thread(target=self._log, daemon=True).start()
         threading.Thread(target=self._drain, daemon=True).start()
@@ -183,8 +190,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="bench_latency")
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--no-record", action="store_true", help="run the daemon without recording")
+    parser.add_argument("--tree", type=Path, default=ROOT,
+                        help="run the daemon of this source tree (another revision's `git "
+                             "archive`) with this interpreter; default this one")
+    parser.add_argument("--live-only", action="store_true",
+                        help="skip the in-process handling figures that follow the live run")
     args = parser.parse_args(argv or [])
-    rig = LiveRig(args.seconds + 1.0, record=not args.no_record)
+    rig = LiveRig(args.seconds + 1.0, record=not args.no_record, tree=args.tree.resolve())
     received: dict[float, int] = {}
     client = Client(f"udp://127.0.0.1:{rig.port}", kinds=["pose"], timeout_s=5.0)
 
@@ -232,6 +244,8 @@ def main(argv: list[str] | None = None) -> None:
               f"p50 {np.percentile(ok, 50):.3f} ms, p99 {np.percentile(ok, 99):.3f} ms, "
               f"max {ok.max():.3f} ms")
     print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    if args.live_only:
+        return
     work = in_process(args.seconds)
     print(f"in-process handling per chunk (no I/O, same data): p50 {np.percentile(work, 50):.3f}"
           f" ms, p99 {np.percentile(work, 99):.3f} ms, max {work.max():.3f} ms, "

@@ -28,6 +28,7 @@ import structlog
 
 from wheelinsd.daemon import health
 from wheelinsd.daemon.config import DaemonConfig
+from wheelinsd.daemon.pacing import ReadPacer
 from wheelinsd.daemon.recorder import Recorder, host_clock
 from wheelinsd.daemon.sdnotify import Notifier
 from wheelinsd.errors import ConfigError
@@ -85,6 +86,11 @@ class PoseSchedule:
             self._next = math.floor(k) + 1
             return True
         return False
+
+    def next_s(self) -> float:
+        """The device time (s) of the next grid point: the first sample at or after it is the
+        next to publish (-inf before the first sample)."""
+        return self._next / self.rate_hz
 
 
 def daemon_installation(config: DaemonConfig) -> Resolved:
@@ -178,6 +184,7 @@ class Pipeline:
             for method in ("pose", "health", "samples", "raw")}
         self._clock = host_clock()
         self._chunk_ns: int | None = None  # monotonic receive stamp of the newest chunk
+        self._newest_t = -math.inf  # device time of the newest sample stepped
         self.origin = config.origin.value()
         for sink in self.sinks:  # the sinks that place poses on the Earth (NMEA, Foxglove)
             sink.set_origin(self.origin)
@@ -270,6 +277,7 @@ class Pipeline:
         if self.stale:
             self.stale = False
             log.info("data_resumed", t_dev_s=round(rows[0][0], 3))
+        self._newest_t = rows[-1][0]
         core, due = self.core, self.schedule.due
         for row in rows:
             core.step(*row)
@@ -440,8 +448,23 @@ class Pipeline:
         self._stop.set()
 
     async def _consume(self) -> None:
-        async for host_ns, data in self.source.chunks():
+        source, decoder = self.source, self.ingest.decoder
+        pacer = ReadPacer() if source.holds else None
+        hold_cap = self.config.publish.stale_timeout_s / 2  # a held stream never looks stale
+        held, info = decoder.pending, self.ingest.device_info
+        async for host_ns, data in source.chunks():
+            samples, poses = self.samples, self.pose_seq
             self.handle_chunk(host_ns, data)
+            if pacer is not None:
+                if self.ingest.device_info is not info:
+                    info, pacer = self.ingest.device_info, ReadPacer()
+                pending = decoder.pending
+                hold = pacer.after(host_ns * 1e-9, self._newest_t, self.samples - samples,
+                                   len(data) + held - pending, self.pose_seq != poses,
+                                   self.schedule.next_s(), pending)
+                held = pending
+                if hold is not None:
+                    source.hold(min(hold[0], time.monotonic() + hold_cap), hold[1])
             if self._stop.is_set():
                 break
         try:

@@ -63,6 +63,8 @@ class Source(ABC):
 
     kind = "source"
     finite = False
+    holds = False
+    """Whether `hold` does anything (the pipeline then paces its reads, `daemon.pacing`)."""
     scheme: ClassVar[str] = ""
     target_name: ClassVar[str] = "target"
     path_target: ClassVar[bool] = False
@@ -142,6 +144,13 @@ class Source(ABC):
                 self.log.warning("device_ack_ignored", reason=event.reason,
                                  token=event.ack.token, command=event.ack.code.name,
                                  result=event.ack.result.name)
+
+    def hold(self, until_s: float, min_bytes: int) -> None:  # noqa: B027 - optional hook
+        """The consumer needs nothing before `min_bytes` more bytes have arrived or monotonic
+        time `until_s` (s), whichever comes first (`wheelinsd.daemon.pacing`): a source whose
+        bytes wait safely meanwhile (in the kernel's buffer) may deliver them together then,
+        stamped when read. Chunks keep their order and every byte. Applies to the next wait
+        only; sources that set `holds` implement it."""
 
     def poke(self) -> None:  # noqa: B027 - optional hook, default does nothing
         """A command was put on the session from outside: write its bytes now, not at the next

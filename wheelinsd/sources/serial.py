@@ -21,6 +21,8 @@ import asyncio
 import collections
 import contextlib
 import os
+import termios
+import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -34,6 +36,12 @@ if TYPE_CHECKING:
     from firmware_protocol import DeviceSession
 
 READ_SIZE = 1 << 16
+VMIN_MAX = 255
+"""termios' VMIN is one byte: a hold waits for at most this many bytes at once."""
+TTY_READ_PIECE = 64
+"""With VMIN above this, Linux's tty read returns at most this many bytes per call (it copies
+through a 64-byte kernel buffer and stops when VMIN is not met by one piece; measured on 6.18),
+so what a hold gathered is read in a few calls, into one chunk."""
 
 
 def _pyserial_open() -> Callable[..., Any]:
@@ -53,6 +61,37 @@ def _close_quietly(port: Any) -> None:
         port.close()
 
 
+class _TtyMin:
+    """A tty's termios VMIN: read once at open, set with one `tcsetattr` when it changes."""
+
+    def __init__(self, fd: int, attrs: list[Any]) -> None:
+        self.fd = fd
+        self.attrs = attrs
+        self.plain = self.vmin = _as_int(attrs[6][termios.VMIN])
+
+    @classmethod
+    def of(cls, fd: int) -> _TtyMin | None:
+        """The tty behind `fd`, or None (not a tty, or VTIME set: then VMIN means otherwise)."""
+        try:
+            attrs = termios.tcgetattr(fd)
+        except (OSError, termios.error):
+            return None
+        if _as_int(attrs[6][termios.VTIME]) != 0:
+            return None
+        return cls(fd, attrs)
+
+    def set(self, vmin: int) -> None:
+        cc = self.attrs[6]
+        cc[termios.VMIN] = vmin if isinstance(cc[termios.VMIN], int) else bytes([vmin])
+        termios.tcsetattr(self.fd, termios.TCSANOW, self.attrs)
+        self.vmin = vmin
+
+
+def _as_int(cc: int | bytes) -> int:
+    """A termios control character as tcgetattr gives it (an int in raw mode, else a byte)."""
+    return cc if isinstance(cc, int) else cc[0]
+
+
 @dataclass(frozen=True)
 class SerialParams:
     """``serial://DEVICE?baud=N``."""
@@ -70,6 +109,7 @@ class SerialSource(Source):
     path_target = True
     Params = SerialParams
     example = "serial:///dev/ttyUSB0?baud=921600"
+    holds = True
 
     @classmethod
     def open(cls, target: str, options: object,
@@ -94,6 +134,11 @@ class SerialSource(Source):
         self._pending: collections.deque[tuple[int, bytes]] = collections.deque()
         self._error: str | None = None
         self._waiter: asyncio.Future[None] | None = None
+        self._tty: _TtyMin | None = None  # the open port's VMIN, while `chunks` reads it
+        self._want = 0  # the VMIN the next wait should have (the port's own: no hold)
+        self._until = 0.0  # monotonic end of the hold asked for
+        self._deadline: asyncio.TimerHandle | None = None
+        self.holds_made = 0
 
     async def chunks(self) -> AsyncIterator[tuple[int, bytes]]:
         """Open (retrying), greet, and yield what arrives until `close()`."""
@@ -105,16 +150,22 @@ class SerialSource(Source):
                     break
                 fd = port.fileno()
                 self._error = None
+                self._tty = _TtyMin.of(fd)
+                self._want = 0 if self._tty is None else self._tty.plain
                 loop.add_reader(fd, self._on_readable, fd)
                 try:
                     while True:
                         while self._pending:
+                            self._end_hold()  # the consumer may ask for a new one
                             yield self._pending.popleft()
                         await self._service(port)
                         if self._closed or self._error is not None:
                             break
                         if self._pending or (self.session and self.session.has_data):
                             continue
+                        self._arm(loop)
+                        if self._error is not None:
+                            break
                         self._waiter = loop.create_future()
                         timer = self._session_timer(loop)
                         try:
@@ -123,6 +174,8 @@ class SerialSource(Source):
                             if timer is not None:
                                 timer.cancel()
                 finally:
+                    self._end_hold()
+                    self._tty = None
                     loop.remove_reader(fd)
                     _close_quietly(port)
                     if self.session is not None:
@@ -143,6 +196,15 @@ class SerialSource(Source):
         """Loop callback: read what arrived in one call; EOF or an error ends the connection."""
         try:
             data = os.read(fd, READ_SIZE)
+            tty = self._tty
+            if tty is not None and tty.vmin > TTY_READ_PIECE:
+                piece = data
+                while len(piece) == TTY_READ_PIECE:
+                    try:
+                        piece = os.read(fd, READ_SIZE)
+                    except BlockingIOError:
+                        break
+                    data += piece
         except (BlockingIOError, InterruptedError):
             return
         except OSError as exc:
@@ -154,6 +216,56 @@ class SerialSource(Source):
             else:
                 self._error = f"{self.port}: device disconnected (end of file)"
         self._wake()
+
+    def hold(self, until_s: float, min_bytes: int) -> None:
+        """Have the kernel wake the loop only once `min_bytes` (at most `VMIN_MAX`) wait in
+        the tty buffer, or at monotonic `until_s`: termios VMIN, which Linux's tty line
+        discipline applies to poll as to read (the read itself stays non-blocking and takes
+        what is there). Lasts until the next chunk is read; nothing without a tty."""
+        if self._tty is None or min_bytes < 2:
+            return
+        self._want = min(min_bytes, VMIN_MAX)
+        self._until = until_s
+
+    def _arm(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Before waiting: give the port the VMIN asked for (a syscall only when it changes)
+        and, for a hold, a timer that ends it at its deadline."""
+        tty = self._tty
+        if tty is None:
+            return
+        if self._want != tty.plain and self._deadline is None:
+            delay = self._until - time.monotonic()
+            if delay <= 0:
+                self._want = tty.plain
+            else:
+                self._deadline = loop.call_later(delay, self._expire)
+                self.holds_made += 1
+        self._set_min(self._want)
+
+    def _expire(self) -> None:
+        """The hold's deadline: read whatever waits (lowering VMIN makes the port readable)."""
+        self._deadline = None
+        if self._tty is not None:
+            self._want = self._tty.plain
+            self._set_min(self._want)
+
+    def _end_hold(self) -> None:
+        """A chunk was read: the hold is over (the port keeps its VMIN until the next wait)."""
+        if self._deadline is not None:
+            self._deadline.cancel()
+            self._deadline = None
+        if self._tty is not None:
+            self._want = self._tty.plain
+
+    def _set_min(self, vmin: int) -> None:
+        tty = self._tty
+        if tty is None or tty.vmin == vmin:
+            return
+        try:
+            tty.set(vmin)
+        except (OSError, termios.error) as exc:
+            self._error = f"{self.port}: cannot set VMIN: {exc}"
+            self._wake()
 
     def poke(self) -> None:
         """Write what the session holds now (see `Source.poke`)."""
