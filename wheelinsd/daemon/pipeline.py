@@ -185,6 +185,8 @@ class Pipeline:
         self._clock = host_clock()
         self._chunk_ns: int | None = None  # monotonic receive stamp of the newest chunk
         self._newest_t = -math.inf  # device time of the newest sample stepped
+        self._pacer: ReadPacer | None = None  # while `_consume` runs a source that `holds`
+        self._pacer_info: DeviceInfo | None = None  # the DeviceInfo the pacer has seen
         self.origin = config.origin.value()
         for sink in self.sinks:  # the sinks that place poses on the Earth (NMEA, Foxglove)
             sink.set_origin(self.origin)
@@ -447,26 +449,38 @@ class Pipeline:
         """Ask the run to end (SIGTERM/SIGINT)."""
         self._stop.set()
 
-    async def _consume(self) -> None:
-        source, decoder = self.source, self.ingest.decoder
-        pacer = ReadPacer() if source.holds else None
-        hold_cap = self.config.publish.stale_timeout_s / 2  # a held stream never looks stale
-        held, info = decoder.pending, self.ingest.device_info
-        async for host_ns, data in source.chunks():
-            samples, poses = self.samples, self.pose_seq
+    def _take(self, host_ns: int, data: bytes) -> None:
+        """One chunk from the source: `handle_chunk`, then, for a source that can wait
+        (`Source.holds`), what it may wait for before the next (`daemon.pacing`)."""
+        pacer = self._pacer
+        if pacer is None:
             self.handle_chunk(host_ns, data)
-            if pacer is not None:
-                if self.ingest.device_info is not info:
-                    info, pacer = self.ingest.device_info, ReadPacer()
-                pending = decoder.pending
-                hold = pacer.after(host_ns * 1e-9, self._newest_t, self.samples - samples,
-                                   len(data) + held - pending, self.pose_seq != poses,
-                                   self.schedule.next_s(), pending)
-                held = pending
-                if hold is not None:
-                    source.hold(min(hold[0], time.monotonic() + hold_cap), hold[1])
-            if self._stop.is_set():
-                break
+            return
+        samples, poses, held = self.samples, self.pose_seq, self.ingest.decoder.pending
+        self.handle_chunk(host_ns, data)
+        if self.ingest.device_info is not self._pacer_info:  # other chips, other frames
+            self._pacer_info, pacer = self.ingest.device_info, ReadPacer()
+            self._pacer = pacer
+        pending = self.ingest.decoder.pending
+        hold = pacer.after(host_ns * 1e-9, self._newest_t, self.samples - samples,
+                           len(data) + held - pending, self.pose_seq != poses,
+                           self.schedule.next_s(), pending)
+        if hold is not None:  # never so long that a healthy stream looks stale
+            cap = time.monotonic() + self.config.publish.stale_timeout_s / 2
+            self.source.hold(min(hold[0], cap), hold[1])
+
+    async def _consume(self) -> None:
+        source = self.source
+        self._pacer = ReadPacer() if source.holds else None
+        self._pacer_info = self.ingest.device_info
+        source.deliver = self._take
+        try:
+            async for host_ns, data in source.chunks():
+                self._take(host_ns, data)
+                if self._stop.is_set():
+                    break
+        finally:
+            source.deliver = None
         try:
             self._process(self.ingest.flush().tolist())
         except Exception:

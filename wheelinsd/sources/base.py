@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Iterable
+from collections.abc import AsyncIterator, Callable, Iterable
 from typing import TYPE_CHECKING, ClassVar
 
 import structlog
@@ -65,6 +65,12 @@ class Source(ABC):
     finite = False
     holds = False
     """Whether `hold` does anything (the pipeline then paces its reads, `daemon.pacing`)."""
+    deliver: Callable[[int, bytes], None] | None = None
+    """Set by the consumer before iterating `chunks()`: a source that reads in an event-loop
+    callback (serial) then calls it with each chunk there and then, instead of waking the
+    iterating task to yield it (one task switch fewer per chunk on the live path); others
+    ignore it. `chunks()` must still be iterated: it runs the link and yields the rest; what
+    `deliver` raises comes out of it."""
     scheme: ClassVar[str] = ""
     target_name: ClassVar[str] = "target"
     path_target: ClassVar[bool] = False

@@ -4,8 +4,16 @@ Why no reader thread: at 200 frames a second a thread that blocks in `read()` an
 chunk over with `call_soon_threadsafe` costs a thread wake-up, a self-pipe write and read and a
 GIL hand-over per frame (measured: the thread alone took 1.6 % of a core, the daemon 5.6-7.8 %).
 pyserial's POSIX port keeps its descriptor non-blocking, so the event loop watches it with
-`add_reader` and reads whatever is there in one `os.read`: one wake-up per arrival, on the
-thread that handles the chunk. A frame written in one piece arrives in one chunk.
+`add_reader` and reads whatever is there in one `os.read`, on the thread that handles the
+chunk; a consumer that sets `deliver` gets it from that callback, without a task switch. A
+frame written in one piece arrives in one chunk.
+
+The daemon asks for fewer wake-ups (`hold`, paced by `wheelinsd.daemon.pacing`): the port's
+termios VMIN is raised to the bytes through the next frame that makes a pose, so Linux's tty
+line discipline wakes the loop only once those are in its buffer (poll honours VMIN like read;
+the read stays non-blocking and takes what is there), with a deadline after which whatever
+waits is read. The frames before a pose are then read together with it (one wake-up per pose,
+not per frame), each chunk stamped when read.
 
 Opening (which can block on a slow USB adapter) and writes run in a worker thread. What to write
 is the device session's (`firmware_protocol.DeviceSession`): its greeting on every connect, its
@@ -138,6 +146,9 @@ class SerialSource(Source):
         self._want = 0  # the VMIN the next wait should have (the port's own: no hold)
         self._until = 0.0  # monotonic end of the hold asked for
         self._deadline: asyncio.TimerHandle | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._failure: Exception | None = None  # raised by `deliver`, re-raised by `chunks`
+        self._timed: float | None = None  # the session deadline `chunks` waits for
         self.holds_made = 0
 
     async def chunks(self) -> AsyncIterator[tuple[int, bytes]]:
@@ -150,7 +161,7 @@ class SerialSource(Source):
                     break
                 fd = port.fileno()
                 self._error = None
-                self._tty = _TtyMin.of(fd)
+                self._tty, self._loop = _TtyMin.of(fd), loop
                 self._want = 0 if self._tty is None else self._tty.plain
                 loop.add_reader(fd, self._on_readable, fd)
                 try:
@@ -159,6 +170,9 @@ class SerialSource(Source):
                             self._end_hold()  # the consumer may ask for a new one
                             yield self._pending.popleft()
                         await self._service(port)
+                        if self._failure is not None:
+                            failure, self._failure = self._failure, None
+                            raise failure
                         if self._closed or self._error is not None:
                             break
                         if self._pending or (self.session and self.session.has_data):
@@ -211,8 +225,23 @@ class SerialSource(Source):
             self._error = f"{self.port}: {exc.strerror or exc}"
         else:
             if data:
-                self._pending.append((host_time_ns(), data))
                 self.bytes_in += len(data)
+                deliver = self.deliver
+                if deliver is None or self._pending or self._failure is not None:
+                    self._pending.append((host_time_ns(), data))
+                else:
+                    self._end_hold()  # the consumer may ask for a new one
+                    try:
+                        deliver(host_time_ns(), data)
+                    except Exception as exc:  # ends `chunks()` with it, as in its consumer
+                        self._failure = exc
+                    else:
+                        if self._loop is not None:
+                            self._arm(self._loop)
+                        session = self.session
+                        if self._error is None and (session is None or not session.has_data
+                                                    and session.next_deadline() == self._timed):
+                            return  # nothing for `chunks()` to do: no task switch
             else:
                 self._error = f"{self.port}: device disconnected (end of file)"
         self._wake()
@@ -273,7 +302,7 @@ class SerialSource(Source):
 
     def _session_timer(self, loop: asyncio.AbstractEventLoop) -> asyncio.TimerHandle | None:
         """Wake the loop at the session's next deadline (a resend or a timeout)."""
-        deadline = None if self.session is None else self.session.next_deadline()
+        deadline = self._timed = None if self.session is None else self.session.next_deadline()
         if deadline is None:
             return None
         return loop.call_later(max(0.0, deadline - session_time()), self._wake)
