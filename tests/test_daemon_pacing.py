@@ -219,3 +219,25 @@ def test_a_hold_whose_bytes_never_come_reads_what_waits_at_its_deadline(tmp_path
     data = asyncio.run(main())
     pty.close()
     assert data == b"y" * 41
+
+
+def test_the_sim_source_at_real_time_gathers_what_a_hold_asks_for_every_byte_in_order():
+    """`sim://` at speed 1 stands in for a port: a hold for four frames' bytes hands the four
+    over in one chunk; the bytes are the simulator's, in order; at any other speed no holds."""
+    from wheelinsd.sim import simulate
+    from wheelinsd.sources.sim import SimSource
+
+    want = b"".join(d for _, d in simulate("loops", seed=0, duration=0.4).chunks(batch=1))
+
+    async def main():
+        source = SimSource("loops", duration=0.4)
+        sizes = []
+        async for _, data in source.chunks():
+            sizes.append(data)
+            source.hold(time.monotonic() + 60.0, 164)
+        return sizes
+
+    got = asyncio.run(main())
+    assert b"".join(got) == want
+    assert all(len(chunk) >= 164 for chunk in got[1:-1])  # the first came unasked, the last
+    assert not SimSource("loops", speed=4.0).holds and SimSource("loops").holds  # ran short

@@ -4,14 +4,15 @@ The simulated run's link chunks (with the simulator's transport faults if asked,
 `sim://loops?faults=corrupt=0.01,garbage=0.02`), computed a block of samples at a time so a
 long four-chip run stays within a few tens of MB, are paced by their host times divided by
 `speed` (1 = real time, 0 = as fast as possible) and stamped with the host clock when handed
-over, like a real link.
+over, like a real link; at speed 1 the daemon's holds gather them as a serial port's buffer would
+(`hold`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -72,6 +73,8 @@ class SimSource(Source):
         self.chips = int(chips)
         self.faults = faults
         self._closing = False
+        self.holds = self.speed == 1.0  # the pacing predicts on the device clock: real time
+        self._hold: tuple[float, int] | None = None
 
     def check(self) -> None:
         """Refuse an unknown scenario before the daemon starts."""
@@ -100,6 +103,31 @@ class SimSource(Source):
             return None
         return installation.Layer(f"sim://{target}", values, dict.fromkeys(values, "sim"))
 
+    def hold(self, until_s: float, min_bytes: int) -> None:
+        """Hand the next chunks over together once `min_bytes` are due, or at monotonic
+        `until_s` with those due by then, as `SerialSource.hold` has the kernel do (only at
+        `speed` 1, where the device clock is the host's)."""
+        self._hold = (until_s, min_bytes)
+
+    def _gather(self, hold: tuple[float, int], data: bytes, at: float,
+                link: Iterator[tuple[int, bytes]], start: float,
+                first_ns: int) -> tuple[bytes, float, tuple[int, bytes] | None]:
+        """`data` and the chunks after it due before the hold ends, joined; when to hand them
+        over; the chunk taken from `link` that falls after the hold, if any."""
+        until_s, need = hold
+        parts, size = [data], len(data)
+        while size < need and at <= until_s:
+            item = next(link, None)
+            if item is None:
+                return b"".join(parts), at, None
+            due = start + (item[0] - first_ns) / 1e9
+            if due > until_s:
+                return b"".join(parts), until_s, item
+            parts.append(item[1])
+            size += len(item[1])
+            at = due
+        return b"".join(parts), at, None
+
     async def close(self) -> None:
         """Stop after the current chunk."""
         self._closing = True
@@ -115,13 +143,22 @@ class SimSource(Source):
         self._set_state("connected", scenario=self.scenario, seed=self.seed)
         start = time.monotonic()
         first_ns: int | None = None
-        link = run.chunks(batch=self.batch, faults=self.faults or None)
-        for count, (host_ns, data) in enumerate(link, 1):
-            if self._closing:
+        link = iter(run.chunks(batch=self.batch, faults=self.faults or None))
+        ahead: tuple[int, bytes] | None = None  # taken from `link` by a hold, not yet due
+        count = 0
+        while not self._closing:
+            item = ahead if ahead is not None else next(link, None)
+            if item is None:
                 break
+            ahead, count = None, count + 1
+            host_ns, data = item
             first_ns = host_ns if first_ns is None else first_ns
             due = (host_ns - first_ns) / 1e9 / self.speed if self.speed > 0 else 0.0
-            delay = start + due - time.monotonic()
+            at = start + due
+            hold, self._hold = self._hold, None
+            if hold is not None:  # what a serial port's buffer gathers until the bytes or time
+                data, at, ahead = self._gather(hold, data, at, link, start, first_ns)
+            delay = at - time.monotonic()
             if delay > 0:
                 await asyncio.sleep(delay)
             elif count % YIELD_EVERY == 0:
