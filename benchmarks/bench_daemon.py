@@ -6,8 +6,10 @@ daemon's user+system time over the playing window divided by its wall time; RSS 
 `--every` seconds to show it stays flat.
 
 Then, in this process, what the share is made of: the pipeline's own work per chunk run back to
-back (caches warm) and with a 5 ms sleep before each chunk (as live, where the process sleeps
-between frames), and the floor: an asyncio loop that only reads the pty at 200 Hz. On a shared
+back (caches warm), with a 5 ms sleep before each one-frame chunk (as live before the reads were
+paced), and four frames per chunk after a 20 ms sleep (as the paced serial source reads them at
+50 Hz poses, `wheelinsd.daemon.pacing`), and the floor: an asyncio loop that only reads the pty
+at 200 Hz. On a shared
 VM the same work costs several times more after a sleep than back to back (cold caches), and
 that, not the code, is most of the live share. `pipeline_parts` splits that work (thread CPU time
 of each step, recording on and one loopback subscriber, as live).
@@ -45,6 +47,7 @@ from benchmarks.bench_latency import (
     LiveRig,
     daemon_process,
     free_port,
+    grouped,
     in_process,
     loop_frames,
 )
@@ -66,22 +69,24 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def pipeline_share(seconds: float, sleep_s: float) -> float:
+def pipeline_share(seconds: float, sleep_s: float, per_chunk: int = 1) -> float:
     """Percent of one core `Pipeline.handle_chunk` takes at 200 Hz, sleeping `sleep_s` before
-    each chunk (thread CPU time, so the sleeps themselves do not count)."""
-    return float(in_process(seconds, sleep_s, time.thread_time_ns).mean()) * 200 / 1e3 * 100
+    each chunk of `per_chunk` frames (thread CPU time, so the sleeps themselves do not count)."""
+    chunk_ms = in_process(seconds, sleep_s, time.thread_time_ns, per_chunk).mean()
+    return float(chunk_ms) * 200 / per_chunk / 1e3 * 100
 
 
-def pipeline_parts(seconds: float, sleep_s: float) -> tuple[float, dict[str, float]]:
-    """Thread-CPU microseconds per one-frame chunk of `Pipeline.handle_chunk` at 200 Hz and of
-    its parts (ingest, core step, pose, message build and encode, UDP send to one loopback
-    subscriber, recorder hand-off), sleeping `sleep_s` before each chunk as live."""
+def pipeline_parts(seconds: float, sleep_s: float,
+                   per_chunk: int = 1) -> tuple[float, dict[str, float]]:
+    """Thread-CPU microseconds per chunk of `per_chunk` frames of `Pipeline.handle_chunk` at
+    200 Hz and of its parts (ingest, core step, pose, message build and encode, UDP send to one
+    loopback subscriber, recorder hand-off), sleeping `sleep_s` before each chunk as live."""
     from wheelinsd.core.core import FilterCore
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline, settle_heap
     from wheelinsd.outputs import stream
 
-    chunks = loop_frames(seconds)
+    chunks = grouped(loop_frames(seconds), per_chunk)
     clock = time.thread_time_ns
     spent: dict[str, int] = {}
 
@@ -275,16 +280,20 @@ def main(argv: list[str] | None = None) -> None:
         return
     part = min(args.seconds, 20.0)
     warm, cold = pipeline_share(part, 0.0), pipeline_share(part, 0.005)
+    paced = pipeline_share(part, 0.020, per_chunk=4)
     floor = bare_loop_share(part)
     print(f"of which (in this process, {part:.0f} s each, % of one core at 200 Hz): pipeline work "
           f"back to back {warm:.2f} %, the same with a 5 ms sleep before each chunk {cold:.2f} % "
-          f"(x{cold / warm:.1f}, cold caches); a bare asyncio loop reading the pty {floor:.2f} %")
-    for label, sleep_s in (("back to back", 0.0), ("5 ms sleep before each", 0.005)):
-        total, parts = pipeline_parts(part, sleep_s)
-        print(f"handle_chunk {label}: {total:.1f} us per one-frame chunk "
-              f"({total * 200 / 1e4:.2f} % of one core at 200 Hz): "
+          f"(x{cold / warm:.1f}, cold caches), four frames per chunk after a 20 ms sleep (the "
+          f"paced reads at 50 Hz poses) {paced:.2f} %; a bare asyncio loop reading the pty "
+          f"{floor:.2f} %")
+    for label, sleep_s, per_chunk in (("1 frame back to back", 0.0, 1),
+                                      ("1 frame, 5 ms sleep before each", 0.005, 1),
+                                      ("4 frames, 20 ms sleep before each", 0.020, 4)):
+        total, parts = pipeline_parts(part, sleep_s, per_chunk)
+        print(f"handle_chunk {label}: {total:.1f} us per chunk "
+              f"({total * 200 / per_chunk / 1e4:.2f} % of one core at 200 Hz): "
               + ", ".join(f"{k} {v:.1f}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1])))
-
 
 if __name__ == "__main__":
     main(sys.argv[1:])

@@ -57,6 +57,14 @@ def loop_frames(seconds: float) -> list[tuple[int, bytes]]:
     return list(simulate("loops", seed=0, duration=seconds).chunks(batch=1))
 
 
+def grouped(frames: list[tuple[int, bytes]], per_chunk: int) -> list[tuple[int, bytes]]:
+    """`per_chunk` frames joined into one chunk, stamped when its last frame is due (what a
+    read gathers that finds several frames waiting)."""
+    return [(frames[min(k + per_chunk, len(frames)) - 1][0],
+             b"".join(d for _, d in frames[k : k + per_chunk]))
+            for k in range(0, len(frames), per_chunk)]
+
+
 class LiveRig:
     """A pty, a `wheelinsd run` on its slave side, and simulator bytes to play into it."""
 
@@ -64,10 +72,7 @@ class LiveRig:
                  per_write: int = 1, tree: Path = ROOT) -> None:
         from wheelinsd.ingest import Ingest
 
-        frames = loop_frames(seconds)
-        self.chunks = [(frames[k + per_write - 1][0] if k + per_write <= len(frames)
-                        else frames[-1][0], b"".join(d for _, d in frames[k : k + per_write]))
-                       for k in range(0, len(frames), per_write)]
+        self.chunks = grouped(loop_frames(seconds), per_write)
         ingest = Ingest()
         self.chunk_times = [ingest.feed(data)[:, 0].tolist() for _, data in self.chunks]
         self.tmp = tempfile.TemporaryDirectory(prefix="wheelinsd-bench-")
@@ -161,13 +166,15 @@ class Bystander:
 
 
 def in_process(seconds: float, sleep_s: float = 0.0,
-               clock: Callable[[], int] = time.perf_counter_ns) -> np.ndarray:
+               clock: Callable[[], int] = time.perf_counter_ns,
+               per_chunk: int = 1) -> np.ndarray:
     """Milliseconds `Pipeline.handle_chunk` takes per chunk (ingest, core, pose, encode), no I/O,
-    on `clock`, with the heap settled as the daemon does and `sleep_s` before each chunk."""
+    on `clock`, with the heap settled as the daemon does and `sleep_s` before each chunk of
+    `per_chunk` frames."""
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline, settle_heap
 
-    chunks = loop_frames(seconds)
+    chunks = grouped(loop_frames(seconds), per_chunk)
     pipeline = Pipeline(DaemonConfig().with_overrides({"source.uri": "sim://loops"}))
     settle_heap()
     out = []

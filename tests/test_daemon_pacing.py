@@ -241,3 +241,89 @@ def test_the_sim_source_at_real_time_gathers_what_a_hold_asks_for_every_byte_in_
     assert b"".join(got) == want
     assert all(len(chunk) >= 164 for chunk in got[1:-1])  # the first came unasked, the last
     assert not SimSource("loops", speed=4.0).holds and SimSource("loops").holds  # ran short
+
+
+# -- the pipeline on a pty: paced reads, every byte recorded, a stall still said --------------
+
+
+def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale(tmp_path):
+    """Frames written into a pty at their real pace, then none: the daemon's reads were held
+    (chunks of several frames), the capture holds exactly the bytes written, in order, each
+    poses' sample stepped, and the stop of the stream is said `stale` after the timeout."""
+    from benchmarks.bench_latency import loop_frames
+    from wheelinsd.daemon.config import DaemonConfig
+    from wheelinsd.daemon.pipeline import Pipeline
+    from wheelinsd.io.capture_files import open_capture
+
+    frames_ = loop_frames(1.5)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    config = DaemonConfig().with_overrides({
+        "source.uri": f"serial://{os.ttyname(slave)}?baud=921600",
+        "publish.address": "udp://127.0.0.1:0", "publish.stale_timeout_s": 0.3,
+        "record.dir": str(tmp_path / "caps")})
+    pipeline = Pipeline(config)
+    drained = threading.Event()
+
+    def drain():  # what the daemon writes (its greeting) is read and dropped
+        while not drained.is_set():
+            try:
+                os.read(master, 4096)
+            except OSError:
+                return
+
+    def play():
+        while pipeline.source.state != "connected":
+            time.sleep(0.01)
+        start, first = time.monotonic_ns(), frames_[0][0]
+        for host_ns, data in frames_:
+            delay = (start + host_ns - first - time.monotonic_ns()) / 1e9
+            if delay > 0:
+                time.sleep(delay)
+            os.write(master, data)
+
+    async def main():
+        threading.Thread(target=drain, daemon=True).start()
+        player = threading.Thread(target=play, daemon=True)
+        player.start()
+        run = asyncio.create_task(pipeline.run())
+        while player.is_alive() or not pipeline.stale:
+            assert not run.done(), "the daemon ended early"
+            await asyncio.sleep(0.02)
+        pipeline.stop()
+        return await asyncio.wait_for(run, 30)
+
+    status = asyncio.run(main())
+    drained.set()
+    os.close(master)
+    os.close(slave)
+    assert status == 0 and pipeline.stale
+    written = b"".join(d for _, d in frames_)
+    (capture,) = sorted((tmp_path / "caps").glob("*.wcap"))
+    with open_capture(capture) as reader:
+        records = [data for _, data in reader]
+    assert b"".join(records) == written
+    assert pipeline.source.holds_made > 0 and len(records) < len(frames_) / 2
+    assert pipeline.samples == len(frames_) and pipeline.pose_seq >= 1.5 * 50
+
+
+def test_what_the_consumer_raises_in_deliver_comes_out_of_chunks(tmp_path):
+    pty = HeldPty(tmp_path)
+
+    def deliver(host_ns, data):
+        raise RuntimeError(f"bad chunk {data!r}")
+
+    async def main():
+        source = SerialSource(str(pty.link))
+        source.deliver = deliver
+        pty.write_when(0, [b"abc"])
+        async for _ in source.chunks():
+            raise AssertionError("delivered chunks are not yielded")
+
+    try:
+        asyncio.run(asyncio.wait_for(main(), 10))
+    except RuntimeError as exc:
+        assert str(exc) == "bad chunk b'abc'"
+    else:
+        raise AssertionError("nothing raised")
+    pty.close()

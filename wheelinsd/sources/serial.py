@@ -189,6 +189,10 @@ class SerialSource(Source):
                                 timer.cancel()
                 finally:
                     self._end_hold()
+                    tty = self._tty
+                    if tty is not None and tty.vmin != tty.plain:  # leave the port as found
+                        with contextlib.suppress(OSError, termios.error):
+                            tty.set(tty.plain)
                     self._tty = None
                     loop.remove_reader(fd)
                     _close_quietly(port)
