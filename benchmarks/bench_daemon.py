@@ -6,8 +6,10 @@ daemon's user+system time over the playing window divided by its wall time; RSS 
 `--every` seconds to show it stays flat.
 
 Then, in this process, what the share is made of: the pipeline's own work per chunk run back to
-back (caches warm) and with a 5 ms sleep before each chunk (as live, where the process sleeps
-between frames), and the floor: an asyncio loop that only reads the pty at 200 Hz. On a shared
+back (caches warm), with a 5 ms sleep before each one-frame chunk (as live before the reads were
+paced), and four frames per chunk after a 20 ms sleep (as the paced serial source reads them at
+50 Hz poses, `wheelinsd.daemon.pacing`), and the floor: an asyncio loop that only reads the pty
+at 200 Hz. On a shared
 VM the same work costs several times more after a sleep than back to back (cold caches), and
 that, not the code, is most of the live share. `pipeline_parts` splits that work (thread CPU time
 of each step, recording on and one loopback subscriber, as live).
@@ -19,6 +21,7 @@ writer thread, no pty.
     python -m benchmarks daemon
     python -m benchmarks.bench_daemon --seconds 300
     python -m benchmarks.bench_daemon --seconds 60 --source sim
+    python -m benchmarks.bench_daemon --seconds 60 --live-only --tree /tmp/base   # A/B
 """
 
 from __future__ import annotations
@@ -30,16 +33,24 @@ import json
 import os
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 import tty
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from benchmarks.bench_latency import ROOT, LiveRig, free_port, in_process, loop_frames
+from benchmarks.bench_latency import (
+    ROOT,
+    LiveRig,
+    daemon_process,
+    free_port,
+    grouped,
+    in_process,
+    loop_frames,
+)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -58,22 +69,24 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def pipeline_share(seconds: float, sleep_s: float) -> float:
+def pipeline_share(seconds: float, sleep_s: float, per_chunk: int = 1) -> float:
     """Percent of one core `Pipeline.handle_chunk` takes at 200 Hz, sleeping `sleep_s` before
-    each chunk (thread CPU time, so the sleeps themselves do not count)."""
-    return float(in_process(seconds, sleep_s, time.thread_time_ns).mean()) * 200 / 1e3 * 100
+    each chunk of `per_chunk` frames (thread CPU time, so the sleeps themselves do not count)."""
+    chunk_ms = in_process(seconds, sleep_s, time.thread_time_ns, per_chunk).mean()
+    return float(chunk_ms) * 200 / per_chunk / 1e3 * 100
 
 
-def pipeline_parts(seconds: float, sleep_s: float) -> tuple[float, dict[str, float]]:
-    """Thread-CPU microseconds per one-frame chunk of `Pipeline.handle_chunk` at 200 Hz and of
-    its parts (ingest, core step, pose, message build and encode, UDP send to one loopback
-    subscriber, recorder hand-off), sleeping `sleep_s` before each chunk as live."""
+def pipeline_parts(seconds: float, sleep_s: float,
+                   per_chunk: int = 1) -> tuple[float, dict[str, float]]:
+    """Thread-CPU microseconds per chunk of `per_chunk` frames of `Pipeline.handle_chunk` at
+    200 Hz and of its parts (ingest, core step, pose, message build and encode, UDP send to one
+    loopback subscriber, recorder hand-off), sleeping `sleep_s` before each chunk as live."""
     from wheelinsd.core.core import FilterCore
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline, settle_heap
     from wheelinsd.outputs import stream
 
-    chunks = loop_frames(seconds)
+    chunks = grouped(loop_frames(seconds), per_chunk)
     clock = time.thread_time_ns
     spent: dict[str, int] = {}
 
@@ -138,15 +151,14 @@ def _drain(sock: socket.socket) -> None:
 class SimRig:
     """`wheelinsd run --source sim://loops` (the simulator in the daemon, at its real rate)."""
 
-    def __init__(self, seconds: float) -> None:
+    def __init__(self, seconds: float, tree: Path = ROOT) -> None:
         self.seconds = seconds
         self.port = free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="wheelinsd-bench-")
-        args = [sys.executable, "-m", "wheelinsd", "run", "--source",
-                f"sim://loops?duration={seconds + 10.0:g}", "--publish", f"udp://127.0.0.1:{self.port}",
+        args = ["run", "--source", f"sim://loops?duration={seconds + 10.0:g}",
+                "--publish", f"udp://127.0.0.1:{self.port}",
                 "--rate", "50", "--log-format", "json", "--record", self.tmp.name]
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)
+        self.proc = daemon_process(args, tree)
         self.connected = threading.Event()
         threading.Thread(target=self._log, daemon=True).start()
         if not self.connected.wait(60):
@@ -219,12 +231,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--source", choices=("pty", "sim"), default="pty",
                         help="pty: simulator bytes written into a pty at 200 Hz (a serial "
                              "device); sim: the daemon's own sim:// source")
+    parser.add_argument("--tree", type=Path, default=ROOT,
+                        help="run the daemon of this source tree (another revision's `git "
+                             "archive`) with this interpreter, to compare; default this one")
+    parser.add_argument("--live-only", action="store_true",
+                        help="print the live figures only, not this tree's in-process breakdown")
     args = parser.parse_args(argv or [])
     rig: LiveRig | SimRig
+    tree = args.tree.resolve()
     if args.source == "sim":
-        rig = SimRig(args.seconds + 1.0)
+        rig = SimRig(args.seconds + 1.0, tree)
     else:
-        rig = LiveRig(args.seconds + 1.0, per_write=args.per_write)
+        rig = LiveRig(args.seconds + 1.0, per_write=args.per_write, tree=tree)
     pid = rig.proc.pid
     client = Client(f"udp://127.0.0.1:{rig.port}", timeout_s=10.0)
     count = [0]
@@ -257,18 +275,25 @@ def main(argv: list[str] | None = None) -> None:
           f"max {max(r for _, r in rss):.1f} MB, end {rss[-1][1]:.1f} MB (target < 100 MB)")
     print("RSS over time: " + ", ".join(f"{t:.0f}s {r:.1f}" for t, r in rss))
     print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"daemon tree: {tree}")
+    if args.live_only:
+        return
     part = min(args.seconds, 20.0)
     warm, cold = pipeline_share(part, 0.0), pipeline_share(part, 0.005)
+    paced = pipeline_share(part, 0.020, per_chunk=4)
     floor = bare_loop_share(part)
     print(f"of which (in this process, {part:.0f} s each, % of one core at 200 Hz): pipeline work "
           f"back to back {warm:.2f} %, the same with a 5 ms sleep before each chunk {cold:.2f} % "
-          f"(x{cold / warm:.1f}, cold caches); a bare asyncio loop reading the pty {floor:.2f} %")
-    for label, sleep_s in (("back to back", 0.0), ("5 ms sleep before each", 0.005)):
-        total, parts = pipeline_parts(part, sleep_s)
-        print(f"handle_chunk {label}: {total:.1f} us per one-frame chunk "
-              f"({total * 200 / 1e4:.2f} % of one core at 200 Hz): "
+          f"(x{cold / warm:.1f}, cold caches), four frames per chunk after a 20 ms sleep (the "
+          f"paced reads at 50 Hz poses) {paced:.2f} %; a bare asyncio loop reading the pty "
+          f"{floor:.2f} %")
+    for label, sleep_s, per_chunk in (("1 frame back to back", 0.0, 1),
+                                      ("1 frame, 5 ms sleep before each", 0.005, 1),
+                                      ("4 frames, 20 ms sleep before each", 0.020, 4)):
+        total, parts = pipeline_parts(part, sleep_s, per_chunk)
+        print(f"handle_chunk {label}: {total:.1f} us per chunk "
+              f"({total * 200 / per_chunk / 1e4:.2f} % of one core at 200 Hz): "
               + ", ".join(f"{k} {v:.1f}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1])))
-
 
 if __name__ == "__main__":
     main(sys.argv[1:])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Iterable
+from collections.abc import AsyncIterator, Callable, Iterable
 from typing import TYPE_CHECKING, ClassVar
 
 import structlog
@@ -63,6 +63,14 @@ class Source(ABC):
 
     kind = "source"
     finite = False
+    holds = False
+    """Whether `hold` does anything (the pipeline then paces its reads, `daemon.pacing`)."""
+    deliver: Callable[[int, bytes], None] | None = None
+    """Set by the consumer before iterating `chunks()`: a source that reads in an event-loop
+    callback (serial) then calls it with each chunk there and then, instead of waking the
+    iterating task to yield it (one task switch fewer per chunk on the live path); others
+    ignore it. `chunks()` must still be iterated: it runs the link and yields the rest; what
+    `deliver` raises comes out of it."""
     scheme: ClassVar[str] = ""
     target_name: ClassVar[str] = "target"
     path_target: ClassVar[bool] = False
@@ -142,6 +150,13 @@ class Source(ABC):
                 self.log.warning("device_ack_ignored", reason=event.reason,
                                  token=event.ack.token, command=event.ack.code.name,
                                  result=event.ack.result.name)
+
+    def hold(self, until_s: float, min_bytes: int) -> None:  # noqa: B027 - optional hook
+        """The consumer needs nothing before `min_bytes` more bytes have arrived or monotonic
+        time `until_s` (s), whichever comes first (`wheelinsd.daemon.pacing`): a source whose
+        bytes wait safely meanwhile (in the kernel's buffer) may deliver them together then,
+        stamped when read. Chunks keep their order and every byte. Applies to the next wait
+        only; sources that set `holds` implement it."""
 
     def poke(self) -> None:  # noqa: B027 - optional hook, default does nothing
         """A command was put on the session from outside: write its bytes now, not at the next
