@@ -341,9 +341,11 @@ class FilterCore:
         t = rows[:, SAMPLE_T]
         kernel = kernels.epoch_kernel() if self._fast else None
         args = (rows, log, self._epoch_t, nav.bias6, nav.scale6, self._axle,
-                cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance,
-                self._moments)
-        arrays = epoch_arrays(*args) if kernel is None else epoch_arrays_compiled(kernel, *args)
+                cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance)
+        # the model's moments: from the kernel with the rest, or from numpy by the model
+        # itself when it measures (not at a standstill); the same bits either way
+        arrays = (epoch_arrays(*args) if kernel is None
+                  else epoch_arrays_compiled(kernel, *args, moments=self._moments))
         dt, c_all, speed, sums = arrays.dt, arrays.c_all, arrays.speed, arrays.sums
         gyro = arrays.sensors[:, CORRECTED_GYRO]
         self._epoch_t = float(t[-1])

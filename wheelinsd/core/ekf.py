@@ -266,14 +266,16 @@ class ErrorStateEKF:
         """Propagate P over consecutive sub-intervals of lengths ``span`` (j,), given the
         time integrals ``sums`` (j, 27) of [C_b^n, C_b^n diag(w), C_b^n diag(f)] over each
         (see `interval_sums`): Phi_j = I + F_j T_j + (F_j T_j)^2 / 2 with F_j the mean over the
-        sub-interval, so F_j T_j is built from the integrals directly; P is chained through the
-        Phi_j with the process noise Q_j = qc T_j added after each.
+        sub-interval, built from the integrals directly (`transition_matrices`, in closed
+        form); P is chained through the Phi_j with the process noise Q_j = qc T_j added after
+        each.
 
         The chain P_j = Phi_j P_{j-1} Phi_j^T + Q_j is evaluated in its closed form
         P_J = M P_0 M^T + sum_j S_j Q_j S_j^T, with the suffix products
         S_j = Phi_J ... Phi_{j+1} (S_J = I) and M = S_1 Phi_1: J - 1 products for the S_j,
         three for M P_0 M^T and one for the whole noise sum, instead of 2 J products and J
-        diagonal additions (docs/filter.md, "Speed"). The same sum in another order: the
+        diagonal additions (docs/filter.md, "Speed"); the S_j are kept transposed, so stacked
+        they are the noise sum's rows without a copy. The same sum in another order: the
         covariance moves at the 1e-16 relative level."""
         nsub = len(span)
         if nsub == 0:

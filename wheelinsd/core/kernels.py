@@ -1,13 +1,16 @@
-"""Optional compiled kernels (numba, the ``[fast]`` extra) for the strapdown loop.
+"""Optional compiled kernels (numba, the ``[fast]`` extra) for `FilterCore.run`: the strapdown
+loop and an epoch's per-sample arrays.
 
 `mechanization.propagate` hands a block of rows to `strapdown` when the block is an array of
-at least `MIN_ROWS` rows and the kernel is enabled (`enabled`). The loop below is the same
-floating-point operations in the same order as `mechanization.propagate`'s Python loop
-(no ``fastmath``: no reassociation, no fused multiply-add), so both give the same bits;
-`tests/test_core_kernels.py` checks that, and that a simulated drive gives the same trajectory
-through both paths. Numba is imported on the first such block only: `FilterCore.step` (the
-daemon, one row at a time) never imports it, so the daemon's memory does not grow by numba's
-~170 MB of resident LLVM (docs/filter.md, "Speed").
+at least `MIN_ROWS` rows and the kernel is enabled (`enabled`); inside `run` each epoch's
+arrays come from `epoch` (`epocharrays.epoch_arrays_compiled`). Each loop below is the same
+floating-point operations in the same order as its Python or numpy counterpart
+(`mechanization.propagate`'s loop, `epocharrays.epoch_arrays`; no ``fastmath``: no
+reassociation, no fused multiply-add), so both give the same bits; `tests/test_core_kernels.py`
+checks that, and that a simulated drive gives the same trajectory through both paths. Numba is
+imported on the first such block only: `FilterCore.step` (the daemon, one row at a time) never
+imports it, so the daemon's memory does not grow by numba's ~170 MB of resident LLVM
+(docs/filter.md, "Speed").
 
 The switch: environment variable ``WHEELINSD_KERNEL`` = ``auto`` (default: numba when
 installed), ``numba`` (required: an error if it is not installed) or ``python`` (never).

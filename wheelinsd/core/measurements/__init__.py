@@ -71,8 +71,8 @@ class Epoch(NamedTuple):
     r_n: np.ndarray
     """IMU position in n at the end, m."""
     moments: np.ndarray | None = None
-    """`epocharrays.forward_moments` when the model asks for them (``wants_moments``
-    True), from the compiled epoch kernel or numpy; else None."""
+    """`epocharrays.forward_moments` from the compiled epoch kernel when the model asks for
+    them (``wants_moments``); else None (the model computes them in numpy: the same bits)."""
     wheel_path: np.ndarray | None = None
     """The same function's wheel path, or None."""
 
