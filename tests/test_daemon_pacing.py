@@ -248,14 +248,16 @@ def test_the_sim_source_at_real_time_gathers_what_a_hold_asks_for_every_byte_in_
 
 def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale(tmp_path):
     """Frames written into a pty at their real pace, then none: the daemon's reads were held
-    (chunks of several frames), the capture holds exactly the bytes written, in order, each
-    poses' sample stepped, and the stop of the stream is said `stale` after the timeout."""
-    from benchmarks.bench_latency import loop_frames
+    (chunks of several frames), the capture holds exactly the bytes written, in order, every
+    sample was stepped and every pose-due one published, and the stop of the stream is said
+    `stale` after the timeout."""
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline
+    from wheelinsd.ingest import Ingest
     from wheelinsd.io.capture_files import open_capture
+    from wheelinsd.sim import simulate
 
-    frames_ = loop_frames(1.5)
+    frames_ = list(simulate("loops", seed=0, duration=1.5).chunks(batch=1))
     master, slave = os.openpty()
     tty.setraw(slave)
     config = DaemonConfig().with_overrides({
@@ -304,7 +306,10 @@ def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale
         records = [data for _, data in reader]
     assert b"".join(records) == written
     assert pipeline.source.holds_made > 0 and len(records) < len(frames_) / 2
-    assert pipeline.samples == len(frames_) and pipeline.pose_seq >= 1.5 * 50
+    offline = Ingest().feed(written)  # every sample stepped, and each pose-due one published
+    schedule = PoseSchedule(config.publish.rate_hz)
+    due = sum(schedule.due(t) for t in offline[:, 0].tolist())
+    assert pipeline.samples == len(offline) and pipeline.pose_seq >= due > 70
 
 
 def test_what_the_consumer_raises_in_deliver_comes_out_of_chunks(tmp_path):
