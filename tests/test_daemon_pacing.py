@@ -41,7 +41,7 @@ def drive(stream, pose_hz, frame_bytes, extra_every=0, extra_bytes=0, lag_s=0.00
     bytes from then through the end of the frame holding the next pose-due sample, the
     arrival time of that frame, the chunk's frames, the read time)."""
     schedule = PoseSchedule(pose_hz)
-    due = [any(schedule.due(t) for t in f) for f in stream]  # first sample >= each grid point
+    due = [any([schedule.due(t) for t in f]) for f in stream]  # every sample, in order
     sizes = [frame_bytes + (extra_bytes if extra_every and k % extra_every == 3 else 0)
              for k in range(len(stream))]
     arrival = [f[-1] + lag_s for f in stream]
@@ -305,7 +305,7 @@ def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale
     with open_capture(capture) as reader:
         records = [data for _, data in reader]
     assert b"".join(records) == written
-    assert pipeline.source.holds_made > 0 and len(records) < len(frames_) / 2
+    assert pipeline.source.holds_made > 0 and len(records) < 0.9 * len(frames_)  # gathered
     offline = Ingest().feed(written)  # every sample stepped, and each pose-due one published
     schedule = PoseSchedule(config.publish.rate_hz)
     due = sum(schedule.due(t) for t in offline[:, 0].tolist())

@@ -17,10 +17,11 @@ The prediction, from what the stream showed over the last two pose periods:
 - bytes: that many samples at the fewest bytes per sample any chunk showed (one that also
   carried a status or an ACK shows more; the pipeline starts a new pacer with each DeviceInfo,
   which may change the frames), less what the decoder already holds of a frame;
-- a deadline: when the due sample should have arrived, half a sample late, from the smallest
+- a deadline: when the due sample should have arrived, one sample late, from the smallest
   host-minus-device time seen (a chunk read late can only make it early). Then the source reads
   whatever waits, so a wrong count (frames of another size, a device that stopped) costs at most
-  about that, and the bytes are never left for long.
+  about that, and the bytes are never left for long; a link whose frames come up to a sample
+  late (USB, a loaded host) still gets one wake-up per pose.
 
 Each error goes the cheap way: too few bytes predicted is one more wake-up, not a later pose.
 No hold before two chunks that made a pose have been seen, nor when the next sample is the due
@@ -82,4 +83,4 @@ class ReadPacer:
         if need < 2:
             return None
         lag = min(self._lag, self._lag_seen)
-        return last + (ahead + 0.5) * step + lag, need
+        return last + (ahead + 1) * step + lag, need
