@@ -9,7 +9,9 @@ every raw chunk, the fused samples of every block and the health message; a sink
 counted and logged, and the others and the filter go on. Nothing on this path waits for disk,
 network or logging: the recorder and the logger are fed through bounded queues to threads and
 sinks never block. A health message goes out at `health_rate_hz`, with the systemd STATUS and
-WATCHDOG pings.
+WATCHDOG pings. A source that can wait (serial: the port's VMIN) is told after each chunk how
+many bytes come before the next pose is due (`wheelinsd.daemon.pacing`), so the loop wakes once
+per pose rather than once per frame.
 """
 
 from __future__ import annotations
