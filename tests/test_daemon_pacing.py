@@ -172,7 +172,8 @@ class HeldPty:
 
 def test_a_held_pty_gathers_the_frames_asked_for_into_one_chunk_then_reads_plainly(tmp_path):
     """Hold for 4 frames of 41 bytes (164, beyond the kernel's 64-byte read piece): one chunk
-    of the four, in order; the hold lasts one wait, so the next frame comes alone."""
+    of the four, in order; the hold lasts one wait, and one for more than VMIN can count
+    (255) is not made, so the next frame comes alone."""
     pty = HeldPty(tmp_path)
     frames_ = [bytes([k]) * 41 for k in range(6)]
 
@@ -186,6 +187,7 @@ def test_a_held_pty_gathers_the_frames_asked_for_into_one_chunk_then_reads_plain
         writer = pty.write_when(164, frames_[:4])
         got.append(await asyncio.wait_for(anext(chunks), 10))
         writer.join()
+        source.hold(time.monotonic() + 60.0, 300)  # beyond what VMIN can count: not made
         after = pty.write_when(plain, frames_[4:5])
         got.append(await asyncio.wait_for(anext(chunks), 10))
         after.join()

@@ -45,7 +45,7 @@ if TYPE_CHECKING:
 
 READ_SIZE = 1 << 16
 VMIN_MAX = 255
-"""termios' VMIN is one byte: a hold waits for at most this many bytes at once."""
+"""termios' VMIN is one byte: a hold waits for at most this many bytes."""
 TTY_READ_PIECE = 64
 """With VMIN above this, Linux's tty read returns at most this many bytes per call (it copies
 through a 64-byte kernel buffer and stops when VMIN is not met by one piece; measured on 6.18),
@@ -251,13 +251,15 @@ class SerialSource(Source):
         self._wake()
 
     def hold(self, until_s: float, min_bytes: int) -> None:
-        """Have the kernel wake the loop only once `min_bytes` (at most `VMIN_MAX`) wait in
-        the tty buffer, or at monotonic `until_s`: termios VMIN, which Linux's tty line
-        discipline applies to poll as to read (the read itself stays non-blocking and takes
-        what is there). Lasts until the next chunk is read; nothing without a tty."""
-        if self._tty is None or min_bytes < 2:
+        """Have the kernel wake the loop only once `min_bytes` wait in the tty buffer, or at
+        monotonic `until_s`: termios VMIN, which Linux's tty line discipline applies to poll as
+        to read (the read itself stays non-blocking and takes what is there). Lasts until the
+        next chunk is read; nothing without a tty, nor beyond `VMIN_MAX` (waking at 255 bytes
+        would cut a frame, and a frame that large comes seldom anyway: the consumer asks again
+        after the next chunk, for fewer)."""
+        if self._tty is None or not 2 <= min_bytes <= VMIN_MAX:
             return
-        self._want = min(min_bytes, VMIN_MAX)
+        self._want = min_bytes
         self._until = until_s
 
     def _arm(self, loop: asyncio.AbstractEventLoop) -> None:

@@ -20,6 +20,7 @@ from wheelinsd.bounds import BATCH, RUN_SECONDS, SEED, SIM_CHIPS
 from wheelinsd.errors import UserError
 from wheelinsd.sources.base import Source, host_time_ns
 from wheelinsd.sources.params import SPEED, param, typed
+from wheelinsd.sources.serial import VMIN_MAX
 
 if TYPE_CHECKING:
     from firmware_protocol import DeviceSession
@@ -106,8 +107,9 @@ class SimSource(Source):
     def hold(self, until_s: float, min_bytes: int) -> None:
         """Hand the next chunks over together once `min_bytes` are due, or at monotonic
         `until_s` with those due by then, as `SerialSource.hold` has the kernel do (only at
-        `speed` 1, where the device clock is the host's)."""
-        self._hold = (until_s, min_bytes)
+        `speed` 1, where the device clock is the host's), up to what VMIN can count."""
+        if min_bytes <= VMIN_MAX:
+            self._hold = (until_s, min_bytes)
 
     def _gather(self, hold: tuple[float, int], data: bytes, at: float,
                 link: Iterator[tuple[int, bytes]], start: float,
