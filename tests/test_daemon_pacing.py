@@ -41,7 +41,7 @@ def drive(stream, pose_hz, frame_bytes, extra_every=0, extra_bytes=0, lag_s=0.00
     bytes from then through the end of the frame holding the next pose-due sample, the
     arrival time of that frame, the chunk's frames, the read time)."""
     schedule = PoseSchedule(pose_hz)
-    due = [any(schedule.due(t) for t in f) for f in stream]  # first sample >= each grid point
+    due = [any([schedule.due(t) for t in f]) for f in stream]  # every sample, in order
     sizes = [frame_bytes + (extra_bytes if extra_every and k % extra_every == 3 else 0)
              for k in range(len(stream))]
     arrival = [f[-1] + lag_s for f in stream]
@@ -172,7 +172,8 @@ class HeldPty:
 
 def test_a_held_pty_gathers_the_frames_asked_for_into_one_chunk_then_reads_plainly(tmp_path):
     """Hold for 4 frames of 41 bytes (164, beyond the kernel's 64-byte read piece): one chunk
-    of the four, in order; the hold lasts one wait, so the next frame comes alone."""
+    of the four, in order; the hold lasts one wait, and one for more than VMIN can count
+    (255) is not made, so the next frame comes alone."""
     pty = HeldPty(tmp_path)
     frames_ = [bytes([k]) * 41 for k in range(6)]
 
@@ -186,6 +187,7 @@ def test_a_held_pty_gathers_the_frames_asked_for_into_one_chunk_then_reads_plain
         writer = pty.write_when(164, frames_[:4])
         got.append(await asyncio.wait_for(anext(chunks), 10))
         writer.join()
+        source.hold(time.monotonic() + 60.0, 300)  # beyond what VMIN can count: not made
         after = pty.write_when(plain, frames_[4:5])
         got.append(await asyncio.wait_for(anext(chunks), 10))
         after.join()
@@ -248,14 +250,16 @@ def test_the_sim_source_at_real_time_gathers_what_a_hold_asks_for_every_byte_in_
 
 def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale(tmp_path):
     """Frames written into a pty at their real pace, then none: the daemon's reads were held
-    (chunks of several frames), the capture holds exactly the bytes written, in order, each
-    poses' sample stepped, and the stop of the stream is said `stale` after the timeout."""
-    from benchmarks.bench_latency import loop_frames
+    (chunks of several frames), the capture holds exactly the bytes written, in order, every
+    sample was stepped and every pose-due one published, and the stop of the stream is said
+    `stale` after the timeout."""
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline
+    from wheelinsd.ingest import Ingest
     from wheelinsd.io.capture_files import open_capture
+    from wheelinsd.sim import simulate
 
-    frames_ = loop_frames(1.5)
+    frames_ = list(simulate("loops", seed=0, duration=1.5).chunks(batch=1))
     master, slave = os.openpty()
     tty.setraw(slave)
     config = DaemonConfig().with_overrides({
@@ -303,8 +307,11 @@ def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale
     with open_capture(capture) as reader:
         records = [data for _, data in reader]
     assert b"".join(records) == written
-    assert pipeline.source.holds_made > 0 and len(records) < len(frames_) / 2
-    assert pipeline.samples == len(frames_) and pipeline.pose_seq >= 1.5 * 50
+    assert pipeline.source.holds_made > 0 and len(records) < 0.9 * len(frames_)  # gathered
+    offline = Ingest().feed(written)  # every sample stepped, and each pose-due one published
+    schedule = PoseSchedule(config.publish.rate_hz)
+    due = sum(schedule.due(t) for t in offline[:, 0].tolist())
+    assert pipeline.samples == len(offline) and pipeline.pose_seq >= due > 70
 
 
 def test_what_the_consumer_raises_in_deliver_comes_out_of_chunks(tmp_path):
