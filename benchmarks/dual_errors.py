@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.results_dual import DOT, import_rear_pair
 from wheelinsd.analysis.metrics import align, drift_points
-from wheelinsd.cli import main as cli
 from wheelinsd.commands._pair import compare_models, module_tables
 from wheelinsd.commands.compare import run_filter
 from wheelinsd.io.modules import load_modules
@@ -215,18 +215,9 @@ def runs_of(cap: Path, truth_csv: Path, configs: list[str], segment: float, mode
 
 
 def wid(data: Path, work: Path, model: str, segments: bool) -> None:
-    dot = str(ROOT / "configs" / "wid-xsens-dot.toml")
     for trial in ("02", "04"):
-        cap, truth = work / f"t{trial}.wcap", work / f"t{trial}.csv"
-        with contextlib.redirect_stdout(io.StringIO()):
-            code = cli(["import", "wid", str(data / f"trial{trial}"), "--imu", "IMU4,IMU2",
-                        "--track-width", "1.49", "--config", dot,
-                        "--module-config", f"IMU4={ROOT / 'configs' / 'wid-imu4.toml'}",
-                        "--module-config", f"IMU2={ROOT / 'configs' / 'wid-imu2.toml'}",
-                        "--out", str(cap), "--truth", str(truth)])
-        if code:
-            raise SystemExit(f"import of trial{trial} failed")
-        tr, runs, _ = runs_of(cap, truth, [dot], 100.0, model, 30.0, heading_min_speed_mps=2.0,
+        cap, truth = import_rear_pair(data, work, trial)
+        tr, runs, _ = runs_of(cap, truth, [DOT], 100.0, model, 30.0, heading_min_speed_mps=2.0,
                               truth_std_m=0.05, truth_offset_std_m=1.0,
                               truth_offset_fwd_std_m=1.3)
         report(f"WID {trial} IMU4+IMU2, {model}", tr, runs, 100.0, segments, wid=True)

@@ -35,6 +35,7 @@ from wheelinsd.io.trajectory_files import read_csv, write_csv
 from wheelinsd.sim.two_wheels import simulate_pair, write_pair_capture
 
 ROOT = Path(__file__).resolve().parents[1]
+DOT = str(ROOT / "configs" / "wid-xsens-dot.toml")
 MODELS = ["velocity", "displacement", "contact"]
 SIM = [("loops", 25.0), ("stop-and-go", 25.0), ("slope", 25.0), ("t-track", 100.0)]
 HEADER = ("| run | model | fused MEAN % | fused heading RMSE deg | fused final m | fused 3-sigma % "
@@ -63,21 +64,26 @@ def _compare(cap: Path, truth_csv: Path, configs: list[str], segment: float, mod
     return results, {m.side: m.name for m in multi.modules}
 
 
+def import_rear_pair(data: Path, work: Path, trial: str) -> tuple[Path, Path]:
+    """WID trial `trial`'s rear pair IMU4 (left) + IMU2 (right) as one capture and its truth."""
+    cap, truth = work / f"t{trial}.wcap", work / f"t{trial}.csv"
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = cli(["import", "wid", str(data / f"trial{trial}"), "--imu", "IMU4,IMU2",
+                    "--track-width", "1.49", "--config", DOT,
+                    "--module-config", f"IMU4={ROOT / 'configs' / 'wid-imu4.toml'}",
+                    "--module-config", f"IMU2={ROOT / 'configs' / 'wid-imu2.toml'}",
+                    "--out", str(cap), "--truth", str(truth)])
+    if code:
+        raise SystemExit(f"import of trial{trial} failed")
+    return cap, truth
+
+
 def wid(data: Path, work: Path, models: list[str], settings: list[str] | None = None
         ) -> list[str]:
     rows = []
-    dot = str(ROOT / "configs" / "wid-xsens-dot.toml")
     for trial in ("02", "04"):
-        cap, truth = work / f"t{trial}.wcap", work / f"t{trial}.csv"
-        with contextlib.redirect_stdout(io.StringIO()):
-            code = cli(["import", "wid", str(data / f"trial{trial}"), "--imu", "IMU4,IMU2",
-                        "--track-width", "1.49", "--config", dot,
-                        "--module-config", f"IMU4={ROOT / 'configs' / 'wid-imu4.toml'}",
-                        "--module-config", f"IMU2={ROOT / 'configs' / 'wid-imu2.toml'}",
-                        "--out", str(cap), "--truth", str(truth)])
-        if code:
-            raise SystemExit(f"import of trial{trial} failed")
-        results, names = _compare(cap, truth, [dot], 100.0, models, 30.0, settings,
+        cap, truth = import_rear_pair(data, work, trial)
+        results, names = _compare(cap, truth, [DOT], 100.0, models, 30.0, settings,
                                   heading_min_speed_mps=2.0, truth_std_m=0.05,
                                   truth_offset_std_m=1.0, truth_offset_fwd_std_m=1.3)
         rows += [_row(f"WID {trial} IMU4+IMU2", m, r, names) for m, r in results.items()]
