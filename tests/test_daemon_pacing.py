@@ -13,6 +13,7 @@ import threading
 import time
 import tty
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -248,11 +249,13 @@ def test_the_sim_source_at_real_time_gathers_what_a_hold_asks_for_every_byte_in_
 # -- the pipeline on a pty: paced reads, every byte recorded, a stall still said --------------
 
 
-def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale(tmp_path):
+@pytest.mark.parametrize("paced", [True, False])
+def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale(tmp_path,
+                                                                                  paced):
     """Frames written into a pty at their real pace, then none: the daemon's reads were held
-    (chunks of several frames), the capture holds exactly the bytes written, in order, every
-    sample was stepped and every pose-due one published, and the stop of the stream is said
-    `stale` after the timeout."""
+    (chunks of several frames; with `source.paced_reads = false` never), the capture holds
+    exactly the bytes written, in order, every sample was stepped and every pose-due one
+    published, and the stop of the stream is said `stale` after the timeout."""
     from wheelinsd.daemon.config import DaemonConfig
     from wheelinsd.daemon.pipeline import Pipeline
     from wheelinsd.ingest import Ingest
@@ -263,7 +266,7 @@ def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale
     master, slave = os.openpty()
     tty.setraw(slave)
     config = DaemonConfig().with_overrides({
-        "source.uri": f"serial://{os.ttyname(slave)}?baud=921600",
+        "source.uri": f"serial://{os.ttyname(slave)}?baud=921600", "source.paced_reads": paced,
         "publish.address": "udp://127.0.0.1:0", "publish.stale_timeout_s": 0.3,
         "record.dir": str(tmp_path / "caps")})
     pipeline = Pipeline(config)
@@ -307,7 +310,10 @@ def test_a_paced_pipeline_records_every_byte_in_order_and_a_stall_is_still_stale
     with open_capture(capture) as reader:
         records = [data for _, data in reader]
     assert b"".join(records) == written
-    assert pipeline.source.holds_made > 0 and len(records) < 0.9 * len(frames_)  # gathered
+    if paced:
+        assert pipeline.source.holds_made > 0 and len(records) < 0.9 * len(frames_)  # gathered
+    else:
+        assert pipeline.source.holds_made == 0
     offline = Ingest().feed(written)  # every sample stepped, and each pose-due one published
     schedule = PoseSchedule(config.publish.rate_hz)
     due = sum(schedule.due(t) for t in offline[:, 0].tolist())

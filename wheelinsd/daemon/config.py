@@ -50,6 +50,10 @@ class SourceTable(Table, frozen=True):
 
     prefix: ClassVar[str] = "source"
     uri: str = "sim://loops?seed=0"
+    paced_reads: bool = True
+    """Wake once per pose, not per frame, on a source that can wait (serial, sim at speed 1):
+    ~0.7x the CPU, ~0.3 ms more pose latency at p50 (docs/daemon.md "Measured"); false wakes
+    for every frame."""
 
     def check(self) -> None:
         try:

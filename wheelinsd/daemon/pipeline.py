@@ -478,7 +478,8 @@ class Pipeline:
 
     async def _consume(self) -> None:
         source = self.source
-        self._pacer = ReadPacer() if source.holds else None
+        self._pacer = (ReadPacer() if source.holds and self.config.source.paced_reads
+                       else None)
         self._pacer_info = self.ingest.device_info
         source.deliver = self._take
         try:
