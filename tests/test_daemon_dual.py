@@ -377,6 +377,13 @@ source = "serial://{ptys[s].link}?baud=921600"
         w.join()
     collector.wait(lambda c: c.kind("pose") and c.kind("pose")[-1]["t_dev_s"]
                    > max(p["t_dev_s"] for p in c.kind("pose")[:1]) + 9.0)
+    # The last second of the links is still on its way through the merger (a module's samples
+    # wait for the other's, the end for the module timeout): wait until the poses stop.
+    seen, quiet_since, give_up = -1, time.monotonic(), time.monotonic() + 30.0
+    while time.monotonic() - quiet_since < 1.5 and time.monotonic() < give_up:
+        if len(collector.kind("pose")) != seen:
+            seen, quiet_since = len(collector.kind("pose")), time.monotonic()
+        time.sleep(0.1)
     assert daemon.stop() == 0
     time.sleep(0.3)
     collector.close()
