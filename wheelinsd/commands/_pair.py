@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from wheelinsd.core.config import FilterConfig
-from wheelinsd.core.dual import SIDES, AxleConfig, DualCore, axle_centre_track
+from wheelinsd.core.dual import SIDES, AxleConfig, DualCore, axle_centre_track, wheel_centre
 from wheelinsd.io.modules import MultiCapture
 from wheelinsd.trajectory import STD_COLUMNS, Trajectory, initial_from_truth, wrap_deg
 
@@ -38,13 +38,10 @@ def start_tables(multi: MultiCapture, tables: dict[str, dict], truth: Trajectory
     t0 = min(float(m.data.kept_samples()[0, 0]) for m in multi.modules)
     std_cfg = max(FilterConfig.from_mapping(t).initial_heading_std_deg for t in tables.values())
     start = initial_from_truth(truth, t0, std_cfg)
-    psi = math.radians(float(start["initial_heading_deg"]))
-    lat = np.array([-math.sin(psi), math.cos(psi), 0.0])
-    half = 0.5 * multi.track_width_m
     for side, table in out.items():
-        sign = -1.0 if side == "left" else 1.0
-        pos = np.array(start["initial_position_m"], dtype=float) + sign * half * lat
-        table.setdefault("initial_position_m", [float(v) for v in pos])
+        pos = wheel_centre([float(v) for v in start["initial_position_m"]],
+                           float(start["initial_heading_deg"]), side, multi.track_width_m)
+        table.setdefault("initial_position_m", pos)
         table.setdefault("initial_heading_deg", float(start["initial_heading_deg"]))
         if not fixed_heading and "initial_heading_deg" not in tables[side]:
             table["initial_heading_std_deg"] = float(start["initial_heading_std_deg"])

@@ -56,7 +56,7 @@ class AxlePose:
         behind = [s for s in SIDES if weights[s] > 0.0 and t - poses[s].t_s > BEHIND_S]
         if behind and len(behind) < len(SIDES):  # a silent wheel, not yet declared lost
             s = next(x for x in SIDES if x not in behind)
-            centre, cov, heading, var_h = _alone(poses[s], -1.0 if s == "left" else 1.0, half)
+            centre, cov, heading, var_h = _alone(poses[s], dual.wheels[s].sign, half)
             weights = {x: float(x == s) for x in SIDES}
         used = {s: poses[s] for s in SIDES if weights[s] > 0.0
                 and dual.wheels[s].core.nav is not None}
@@ -66,8 +66,7 @@ class AxlePose:
         speed = forward = roll = yaw = var_yaw = var_fwd = std_vel = 0.0
         step = 0.0
         for s, p in used.items():
-            sign = -1.0 if s == "left" else 1.0
-            offset = sign * half
+            offset = dual.wheels[s].sign * half
             rate = p.yaw_rate_dps * DEG if math.isfinite(p.yaw_rate_dps) else 0.0
             psi = p.heading_deg * DEG
             vel[0] += w[s] * (p.vn + offset * rate * math.cos(psi))

@@ -30,6 +30,7 @@ docs/filter.md, "Two wheels".
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,22 @@ from wheelinsd.trajectory import STD_COLUMNS, Trajectory
 SIDES = ("left", "right")
 DEG = math.pi / 180.0
 NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k
+
+
+def side_sign(side: str) -> float:
+    """-1 for the left wheel, +1 for the right: its centre lies sign * track / 2 along the
+    vehicle's lateral (right) axis from the axle centre."""
+    return -1.0 if side == "left" else 1.0
+
+
+def wheel_centre(axle_ned: Sequence[float], heading_deg: float, side: str,
+                 track_width_m: float) -> list[float]:
+    """The centre of the ``side`` wheel of an axle centred at ``axle_ned`` (NED, m) heading
+    ``heading_deg``: a half track to its side, across the heading."""
+    psi = math.radians(heading_deg)
+    offset = side_sign(side) * 0.5 * track_width_m
+    n, e, d = axle_ned
+    return [n - offset * math.sin(psi), e + offset * math.cos(psi), d]
 
 
 @dataclass(frozen=True)
@@ -101,7 +118,7 @@ class DualCore:
         self.axle = axle
         self.record = record
         self.wheels = {s: _Wheel(s, FilterCore(configs[s], record=record),
-                                 -1.0 if s == "left" else 1.0) for s in SIDES}
+                                 side_sign(s)) for s in SIDES}
         for w in self.wheels.values():
             w.core.ekf.track_cross()
         self.cross = np.zeros((NA, NA))  # Cov([x_L, k_L], [x_R, k_R])

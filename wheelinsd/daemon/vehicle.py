@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import asyncio
 import functools
-import math
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -29,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import structlog
 
 from wheelinsd.core.axle_pose import AxlePose
-from wheelinsd.core.dual import SIDES, AxleConfig, DualCore
+from wheelinsd.core.dual import SIDES, AxleConfig, DualCore, wheel_centre
 from wheelinsd.daemon import health
 from wheelinsd.daemon.config import DaemonConfig
 from wheelinsd.daemon.merger import AxleMerger
@@ -170,18 +169,15 @@ def module_configs(config: DaemonConfig, resolved: dict[str, Resolved]) -> dict[
 
     ``[filter] initial_position_m`` is the axle centre's: each wheel centre starts a half track
     to its side across ``initial_heading_deg`` (unless its own table gives its position)."""
-    assert config.vehicle.track_width_m is not None
-    half = 0.5 * config.vehicle.track_width_m
+    track = config.vehicle.track_width_m
+    assert track is not None
     out = {}
     for side in SIDES:
         try:
             cfg = resolved[side].config()
             if "initial_position_m" not in config.modules[side].filter:
-                psi = math.radians(cfg.initial_heading_deg)
-                sign = -1.0 if side == "left" else 1.0
-                n, e, d = cfg.initial_position_m
-                cfg = resolved[side].config(initial_position_m=[
-                    n - sign * half * math.sin(psi), e + sign * half * math.cos(psi), d])
+                cfg = resolved[side].config(initial_position_m=wheel_centre(
+                    cfg.initial_position_m, cfg.initial_heading_deg, side, track))
             out[side] = cfg
         except ConfigError as exc:
             where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
