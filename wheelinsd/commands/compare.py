@@ -241,6 +241,13 @@ def run(args: argparse.Namespace) -> int:
                          heading_min_speed_mps=args.heading_min_speed,
                          truth_std_m=args.truth_std, truth_offset_std_m=args.truth_offset_std,
                          truth_offset_fwd_std_m=args.truth_offset_fwd_std)
+    return report(args, truth, trajectories, results, data.metadata)
+
+
+def report(args: argparse.Namespace, truth: Trajectory, trajectories: dict[str, Trajectory],
+           results: dict[str, dict], metadata: dict, title_suffix: str = "") -> int:
+    """What `compare` hands the user: the trajectories (``--trajectories``), the figure
+    (``--plot``) and the results; exit status 0."""
     if args.trajectories:
         save_trajectories(Path(args.trajectories), trajectories, args.format)
     if args.plot:
@@ -248,8 +255,8 @@ def run(args: argparse.Namespace) -> int:
         from wheelinsd.analysis.plots import plot_evaluation
 
         plot_evaluation({m: align(truth, t) for m, t in trajectories.items()}, args.plot,
-                        title=plot_title(Path(args.capture), data.metadata, results,
-                                         args.segment), metrics=results)
+                        title=plot_title(Path(args.capture), metadata, results, args.segment)
+                        + title_suffix, metrics=results)
     print_results(args, results)
     return 0
 
@@ -290,18 +297,7 @@ def run_pair(args: argparse.Namespace, models: list[str], truth: Trajectory,
                              keep=trajectories, heading_min_speed_mps=args.heading_min_speed,
                              truth_std_m=args.truth_std, truth_offset_std_m=args.truth_offset_std,
                              truth_offset_fwd_std_m=args.truth_offset_fwd_std)
-    if args.trajectories:
-        save_trajectories(Path(args.trajectories), trajectories, args.format)
-    if args.plot:
-        from wheelinsd.analysis.metrics import align
-        from wheelinsd.analysis.plots import plot_evaluation
-
-        plot_evaluation({m: align(truth, t) for m, t in trajectories.items()}, args.plot,
-                        title=plot_title(Path(args.capture), multi.metadata, results,
-                                         args.segment) + " (fused axle centre)",
-                        metrics=results)
-    print_results(args, results)
-    return 0
+    return report(args, truth, trajectories, results, multi.metadata, " (fused axle centre)")
 
 
 def save_trajectories(folder: Path, trajectories: dict[str, Trajectory],
