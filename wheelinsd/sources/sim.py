@@ -79,17 +79,7 @@ class SimSource(Source):
 
     def check(self) -> None:
         """Refuse an unknown scenario before the daemon starts."""
-        from wheelinsd.sim import scenario_names
-        from wheelinsd.sim.transport import parse_faults
-
-        names = list(scenario_names())
-        if self.scenario not in names:
-            raise UserError(f"source URI sim://{self.scenario}: unknown scenario "
-                            f"{self.scenario!r}; have: {', '.join(names)}")
-        try:
-            parse_faults(self.faults)
-        except UserError as exc:
-            raise UserError(f"source URI sim://{self.scenario}: faults: {exc}") from None
+        check_scenario(f"sim://{self.scenario}", self.scenario, self.faults)
 
     @classmethod
     def installation(cls, target: str) -> Layer | None:
@@ -168,3 +158,18 @@ class SimSource(Source):
             self.bytes_in += len(data)
             yield (host_time_ns(), bytes(data))
         self._set_state("finished")
+
+
+def check_scenario(uri: str, scenario: str, faults: str) -> None:
+    """Refuse, naming the source ``uri``, an unknown scenario or unreadable transport faults."""
+    from wheelinsd.sim import scenario_names
+    from wheelinsd.sim.transport import parse_faults
+
+    names = list(scenario_names())
+    if scenario not in names:
+        raise UserError(f"source URI {uri}: unknown scenario {scenario!r}; have: "
+                        f"{', '.join(names)}")
+    try:
+        parse_faults(faults)
+    except UserError as exc:
+        raise UserError(f"source URI {uri}: faults: {exc}") from None

@@ -24,6 +24,7 @@ from wheelinsd.bounds import BATCH, RUN_SECONDS, SEED
 from wheelinsd.errors import UserError
 from wheelinsd.sources.base import Source
 from wheelinsd.sources.params import SPEED, param, typed
+from wheelinsd.sources.sim import check_scenario
 
 if TYPE_CHECKING:
     from firmware_protocol import DeviceSession
@@ -88,23 +89,13 @@ class SimPairSource(Source):
     def open(cls, target: str, options: object,
              session: DeviceSession | None = None) -> SimPairSource:
         """The module ``SCENARIO/SIDE``, checked now; there is no device to command."""
-        from wheelinsd.sim import scenario_names
-        from wheelinsd.sim.transport import parse_faults
-
         p = typed(options, SimPairParams)
         uri = f"simpair://{target}"
         scenario, side = _split(target)
         if side not in SIDES:
             raise UserError(f"source URI {uri}: side {side!r} is not valid, expected "
                             "SCENARIO/left or SCENARIO/right")
-        names = list(scenario_names())
-        if scenario not in names:
-            raise UserError(f"source URI {uri}: unknown scenario {scenario!r}; have: "
-                            f"{', '.join(names)}")
-        try:
-            parse_faults(p.faults)
-        except UserError as exc:
-            raise UserError(f"source URI {uri}: faults: {exc}") from None
+        check_scenario(uri, scenario, p.faults)
         return cls(scenario, side, p, _silence(uri, p.silence))
 
     def __init__(self, scenario: str, side: str, params: SimPairParams,
