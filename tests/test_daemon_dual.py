@@ -233,6 +233,42 @@ def test_merger_fed_in_random_chunks_gives_dual_core_run_bits():
     assert len(published) == len(np.unique(grid))
 
 
+@pytest.mark.parametrize("late", [0, 1, 3, 4, 10, 50])
+def test_the_axle_distance_is_the_travelled_one_whatever_the_wheels_epochs(late):
+    """The left module starts ``late`` samples after the right, so the wheels' update epochs
+    (where a core's distance moves) fall into different published poses: the axle centre's
+    distance still follows the simulator's (one live run lost a quarter of it)."""
+    from wheelinsd.core.axle_pose import AxlePose
+    from wheelinsd.daemon.merger import AxleMerger
+    from wheelinsd.daemon.pipeline import PoseSchedule
+    from wheelinsd.sim.two_wheels import simulate_pair
+
+    pair = simulate_pair("stop-and-go", seed=1, duration=40.0)
+    samples = {s: pair.runs[s].samples() for s in SIDES}
+    samples["left"] = samples["left"][late:]
+    core = DualCore(_pair_configs(pair), AxleConfig(pair.track_width_m))
+    axle = AxlePose(core)
+    poses = []
+    merger = AxleMerger(core, PoseSchedule(50.0).due, lambda: poses.append(axle.pose()))
+    for k in range(0, len(samples["right"]), 20):  # 0.1 s chunks, both modules
+        for s in SIDES:
+            merger.push(s, samples[s][k:k + 20].tolist())
+        merger.release()
+    merger.finished.update(dict.fromkeys(SIDES, True))
+    merger.release()
+    truth = pair.truth
+    t = np.array([p.t_s for p in poses])
+    got = np.array([p.distance_m for p in poses])
+    moved = np.interp(t, truth.t_s, truth.distance_m)
+    assert moved[-1] > 15.0
+    navigating = np.array([str(p.status) == "navigating" for p in poses])
+    start = int(np.argmax(navigating))
+    want = moved - moved[start]
+    # between its epochs a core's distance is carried with the epoch's wheel speed: behind by
+    # a T^2 / 2 while accelerating (6 cm at 0.5 m/s^2 over the 0.5 s interval)
+    assert np.all(np.abs(got - want)[navigating] < 0.01 * want[navigating] + 0.1), late
+
+
 def _vehicle_toml(tmp_path, silence: str) -> str:
     src = "simpair://stop-and-go/{side}?seed=0&speed=6&duration=46"
     return f"""
@@ -396,10 +432,12 @@ source = "serial://{ptys[s].link}?baud=921600"
     # both clocks start at their first sample (17.0 s of simulated time): one offset
     assert abs(offsets["left"] - offsets["right"]) < 0.01, offsets
     assert poses[-1]["status"] == "navigating", poses[-1]["status_reason"]
-    assert poses[-1]["distance_m"] > 5.0
     t0 = offsets["right"] - 17.0  # host timeline time of simulated time 0
     end = poses[-1]
     i = int(np.searchsorted(pair.truth.t_s, end["t_dev_s"] - t0))
+    moved = pair.truth.distance_m[i] - np.interp(17.0, pair.truth.t_s, pair.truth.distance_m)
+    assert moved > 5.0
+    assert abs(end["distance_m"] - moved) < 0.01 * moved + 0.1, (end["distance_m"], moved)
     err = math.hypot(end["pos_ned_m"][0] - pair.truth.north_m[i],
                      end["pos_ned_m"][1] - pair.truth.east_m[i])
     assert err < 3.0 * math.hypot(*end["std_pos_ned_m"][:2]), err

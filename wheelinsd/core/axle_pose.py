@@ -6,7 +6,13 @@ The rest comes from each navigating wheel's own pose moved to the axle centre wi
 weights: velocity (minus the axle's rotation, v_c = v_w - d psi_dot dlat/dpsi, d the wheel's
 lateral offset -/+ track / 2), forward speed and wheel speed (v_w + d psi_dot), roll, yaw rate.
 The centre's travelled distance is accumulated from the wheels' increments between calls (a
-rejoining wheel's fresh core starts its distance at 0, so its total cannot be used).
+rejoining wheel's fresh core starts its distance at 0, so its total cannot be used), each
+wheel's odometer taken at the pose time (`FilterCore.odometer_m`): a core's `distance_m` moves
+only at its own update epochs, and increments of the two wheels that fall into different calls,
+weighted there by different weights, lost a quarter of the distance on one live run. The
+increments are averaged with equal weights, not the position's: a rigid axle's centre moves
+by exactly the mean of its wheels' arcs, while the position weights swing with whichever
+wheel's covariance was propagated last (at its own epoch).
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ class AxlePose:
         vel = [0.0, 0.0, 0.0]
         speed = forward = roll = yaw = var_yaw = var_fwd = std_vel = 0.0
         step = 0.0
+        odometer = {s: dual.wheels[s].core.odometer_m(t) for s in SIDES}
         for s, p in used.items():
             offset = dual.wheels[s].sign * half
             rate = p.yaw_rate_dps * DEG if math.isfinite(p.yaw_rate_dps) else 0.0
@@ -82,9 +89,9 @@ class AxlePose:
             key = id(dual.wheels[s].core)
             last = self._last.get(s)
             if last is not None and last[0] == key:
-                step += w[s] * (p.distance_m - last[1] + offset * _wrap(psi - last[2]))
+                step += (odometer[s] - last[1] + offset * _wrap(psi - last[2])) / len(used)
         for s, p in poses.items():
-            self._last[s] = (id(dual.wheels[s].core), p.distance_m, p.heading_deg * DEG)
+            self._last[s] = (id(dual.wheels[s].core), odometer[s], p.heading_deg * DEG)
         self.distance_m += step
         status = dual.status
         return VehiclePose(

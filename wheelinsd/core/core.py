@@ -420,6 +420,11 @@ class FilterCore:
         """Wheel speed of the last emitted sample (signed)."""
         return self._speed
 
+    def odometer_m(self, t: float) -> float:
+        """`distance_m` carried from the last epoch to time ``t`` with its wheel speed: two
+        cores' distances compared at one time (their epochs may lie samples apart)."""
+        return self._distance + abs(self._speed) * (t - self._epoch_t)
+
     def set_wheel_radius(self, radius_m: float) -> None:
         """Take a new wheel radius (an estimate from outside, `core.dual`) from now on."""
         self.config = self.config.replace(wheel_radius_m=radius_m)

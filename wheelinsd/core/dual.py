@@ -323,11 +323,7 @@ class DualCore:
         sample apart, and at 1 m/s one sample of 5 ms is 5 mm of distance, 0.7 deg over a 0.4 m
         track."""
         t_star = max(self.wheels[s].core.epoch_t for s in SIDES)
-        travelled = {}
-        for s in SIDES:
-            core = self.wheels[s].core
-            travelled[s] = core.distance_m + abs(core.speed_mps) * (t_star - core.epoch_t)
-        return t_star, travelled
+        return t_star, {s: self.wheels[s].core.odometer_m(t_star) for s in SIDES}
 
     def _epoch_heading(self) -> tuple[float, np.ndarray, dict[str, float]]:
         """The mean vehicle heading at the common time t* of `_odometer` (rad), its Jacobian on
