@@ -152,6 +152,23 @@ def test_non_positive_definite_covariance_is_reported_and_navigation_continues(l
     assert err[-1] < 0.01 * truth.distance_m[-1]
 
 
+def test_a_state_known_exactly_is_healthy_but_a_zero_with_a_correlation_is_not(loops_ideal):
+    """A configured sigma of 0 (the gyro scale known, say) leaves exact zeros in its rows of P:
+    the filter drives on without faulting (it had reset P at every epoch); a zero variance
+    with a non-zero covariance is no covariance and is reset."""
+    samples, truth = loops_ideal
+    cfg = FilterConfig(initial_heading_deg=float(truth.heading_deg[0]), gyro_scale_std_ppm=0.0)
+    core = FilterCore(cfg, record=True)
+    core.run(samples)
+    assert core.counters["covariance_resets"] == 0 and core.pose().status == "navigating"
+    err = _horizontal_error(truth, core.trajectory())
+    assert err[-1] < 0.01 * truth.distance_m[-1]
+    P = core.ekf.P.copy()
+    P[0, 0] = 0.0  # position north: variance 0, its covariances with the rest kept
+    core.ekf.P = P
+    assert not core.ekf.healthy() and core.ekf.resets == 1
+
+
 def test_gap_is_bridged_and_counted():
     samples, truth = _samples("straight", "ideal")
     core = FilterCore(FilterConfig(initial_heading_deg=float(truth.heading_deg[0])), record=True)

@@ -211,15 +211,16 @@ def h_velocity(x: Nominal, full_frame: bool = False):
     return h
 
 
-def registered(name: str, x: Nominal) -> tuple[np.ndarray, np.ndarray]:
-    """z and H of the model registered as ``name`` at the nominal state: an epoch of one
-    sample (the instantaneous models read its end)."""
+def registered(name: str, x: Nominal, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """z and H of the model registered as ``name`` at the nominal state: an epoch of ``k``
+    equal samples (the instantaneous models read its end)."""
     wheel = models.Wheel.make(x.axle, x.lever, x.radius, np.full(3, 0.05))
     config = FilterConfig(wheel_radius_m=x.radius, zupt_std_mps=0.005)
-    gyro = x.w[None, :]
+    gyro = np.tile(x.w, (k, 1))
     epoch = measurements.Epoch(
-        t=np.zeros(1), dt=np.full(1, 0.5), gyro=gyro, c_all=x.c_bn[None], speed=
-        models.wheel_speed(gyro, x.axle, x.radius), sums=np.zeros((1, TERM_LEN)), c_bn=x.c_bn,
+        t=np.arange(k) * 0.005, dt=np.full(k, 0.5 / k), gyro=gyro,
+        c_all=np.tile(x.c_bn, (k, 1, 1)), speed=models.wheel_speed(gyro, x.axle, x.radius),
+        sums=np.zeros((1, TERM_LEN)), c_bn=x.c_bn,
         c_nv=models.vehicle_frame(x.c_bn, x.axle), v_n=x.v, r_n=x.r)
     update = measurements.model_class(name)(config, wheel).measure(epoch)
     return update.z, update.H
@@ -329,7 +330,9 @@ def h_standstill(x: Nominal):
 
 
 def code_standstill(x: Nominal) -> tuple[np.ndarray, np.ndarray]:
-    return registered("standstill", x)
+    # a window of 10 samples: its zero-rate rows need batch means (of one sample, zero
+    # velocity alone is measured)
+    return registered("standstill", x, k=10)
 
 
 @settings(max_examples=60, deadline=None)
@@ -340,6 +343,20 @@ def test_standstill_model_jacobian(x):
     z, H = code_standstill(x)
     np.testing.assert_allclose(z, h(np.zeros(N_STATES)), atol=1e-12)
     assert_jacobian(H, jacobian(h, 6))
+
+
+@settings(max_examples=20, deadline=None)
+@given(wheel_states(speed_max=0.2))
+def test_a_standstill_window_too_short_for_its_rate_sigma_measures_zero_velocity_alone(x):
+    """One or two samples (update_interval_s near a sample) give no batch-means sigma of the
+    mean rate: the update keeps the zero-velocity rows, finite, and drops the zero-rate ones
+    (whose infinite noise had turned P to NaN)."""
+    x = replace(x, v=x.v * 0.01, raw_gyro=x.raw_gyro * 0.01 + x.bg * 0.99)
+    for k in (1, 2, 3):
+        z, H = registered("standstill", x, k=k)
+        full, _ = code_standstill(x)
+        assert z.shape == (3,) and H.shape == (3, N_STATES) and np.isfinite(H).all()
+        np.testing.assert_array_equal(z, full[:3])
 
 
 # -- displacement increment, eq. (15)-(18) -------------------------------------------------------

@@ -4,6 +4,7 @@ import math
 from pathlib import Path
 
 import msgspec
+import numpy as np
 import pytest
 
 from wheelinsd.core import FilterConfig, FilterCore
@@ -49,6 +50,9 @@ def test_each_end_of_each_range_runs_and_beyond_is_refused(key, samples):
         core.run(samples)
         pose = core.pose()
         assert all(math.isfinite(v) for v in (pose.north_m, pose.east_m, pose.heading_deg)), key
+        # ... and with a covariance: a legal value may not fault the filter (update_interval_s
+        # 0.005 once aligned on two samples and turned P to NaN)
+        assert np.isfinite(core.ekf.P).all() and pose.status != "fault", (key, end, pose)
     step = 1 if isinstance(FIELDS[key].default, int) else 1e-6 * max(abs(bound.lo),
                                                                        abs(bound.hi))
     for beyond in (bound.lo - step, bound.hi + step):

@@ -61,6 +61,11 @@ from wheelinsd.units import DEG
 _BG_SG = np.r_[BG : BG + 3, SG : SG + 3]  # the gyro bias and scale error states
 _PoseTerms = tuple[float, float, float, float, tuple[float, float, float], float, float, float]
 DEGRADED_S = 2.0  # "degraded" lasts at least this long after a gap or a forced update
+ALIGN_MIN_ROWS = 10
+"""While aligning, an epoch of fewer samples is not judged but joined to the next: the
+standstill test and the batch-means standard error of the gyro bias (`alignment.py`) need a
+window of several samples (at `update_interval_s` 0.005 s one sample an epoch had aligned on two
+samples with an infinite bias sigma, and the covariance turned NaN)."""
 SUSPECT_REJECTIONS = 2  # this many rejections in a row: the covariance may no longer hold
 
 
@@ -276,6 +281,10 @@ class FilterCore:
                   else np.fromiter(p, float, len(p)).reshape(-1, SAMPLE_LEN) for p in self._rows]
         return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
+    def _pending_count(self) -> int:
+        """The number of raw rows since the last epoch."""
+        return sum(len(p) // SAMPLE_LEN if isinstance(p, list) else len(p) for p in self._rows)
+
     def _pending_log(self) -> np.ndarray:
         """The strapdown's log since the last epoch as one (k, LOG_LEN) array."""
         arrays = [p if not isinstance(p, list)
@@ -290,7 +299,8 @@ class FilterCore:
         t = self._last_t
         assert t is not None  # an epoch follows a sample
         if self.nav is None:
-            self._align_epoch()
+            if self._pending_count() >= ALIGN_MIN_ROWS:
+                self._align_epoch()
         else:
             self._nav_epoch()
         self._next_epoch += self.config.update_interval_s

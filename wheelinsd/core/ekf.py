@@ -376,7 +376,9 @@ class ErrorStateEKF:
         return dx
 
     def healthy(self) -> bool:
-        """True if P is finite, symmetric and positive definite; else reset it and count."""
+        """True if P is finite, symmetric and positive definite, but for states known exactly
+        (a configured sigma of 0: their rows stay exactly zero through Phi and every update);
+        else reset it and count."""
         P = self.P
         # a finite sum says every entry is finite (inf and nan propagate); only one that is
         # not needs the test of each entry (a sum can overflow)
@@ -385,7 +387,13 @@ class ErrorStateEKF:
             try:
                 np.linalg.cholesky(P)
             except np.linalg.LinAlgError:
-                ok = False
+                known = np.diag(P) == 0.0
+                ok = bool(known.any()) and not P[known].any()
+                if ok:
+                    try:
+                        np.linalg.cholesky(P[np.ix_(~known, ~known)])
+                    except np.linalg.LinAlgError:
+                        ok = False
         if not ok:
             self.resets += 1
             self.reset()

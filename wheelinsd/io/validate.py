@@ -132,6 +132,13 @@ def _bad_timestamps(t: np.ndarray) -> np.ndarray:
     piecewise constant in a good file (it steps up by k P where k packets were lost); a
     timestamp further than TIME_TOLERANCE P from the running median of 5 residuals is bad, and
     so is a non-finite one or one that does not increase after the others are set aside."""
+    # stamps near the float range (a corrupted file) overflow in the differences and
+    # residuals below: inf or nan there fails every test, so the stamp is bad, as it should be
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _out_of_line(t)
+
+
+def _out_of_line(t: np.ndarray) -> np.ndarray:
     n = len(t)
     bad = ~np.isfinite(t)
     if n < 3:
@@ -144,7 +151,7 @@ def _bad_timestamps(t: np.ndarray) -> np.ndarray:
     resid = np.where(bad, np.nan, t - np.arange(n) * period)
     pad = np.concatenate([[np.nan] * 2, resid, [np.nan] * 2])
     windows = np.lib.stride_tricks.sliding_window_view(pad, 5)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: median NaN, bad
         med = np.nanmedian(windows, axis=1)
         bad |= ~(np.abs(resid - med) <= TIME_TOLERANCE * period)

@@ -56,4 +56,6 @@ class StandstillUpdate(ModelBase):
                           batch_mean_std(gyro, 5))
         z, H, R = standstill_model(v_wc, gyro.mean(axis=0), c_bn, wh.lever, cfg.zupt_std_mps,
                                    zaru)
+        if not np.isfinite(zaru).all():  # a window too short for batch means (a few samples:
+            z, H, R = z[:3], H[:3], R[:3, :3]  # short update intervals): zero velocity alone
         return Update(z, H, R, None)  # at rest the radius does not enter
