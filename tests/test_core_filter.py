@@ -169,6 +169,36 @@ def test_a_state_known_exactly_is_healthy_but_a_zero_with_a_correlation_is_not(l
     assert not core.ekf.healthy() and core.ekf.resets == 1
 
 
+def test_the_pose_distance_is_the_trajectory_distance_at_its_newest_sample(loops_ideal):
+    """Between two epochs the published distance moves with every sample (it had stood at the
+    last epoch's, up to an update interval behind), and is the recorded trajectory's at the same
+    sample to the bit, and never decreases."""
+    samples, truth = loops_ideal
+    core = FilterCore(FilterConfig(initial_heading_deg=float(truth.heading_deg[0])), record=True)
+    start = int(np.searchsorted(samples[:, 0], 20.0))
+    core.run(samples[:start])
+    seen = []
+    for row in samples[start:start + 150]:  # 0.75 s: one epoch and the samples after it
+        core.step(*row)
+        seen.append(core.pose().distance_m)
+    assert np.all(np.diff(seen) > 0.0)  # rolling: every sample moves it
+    assert core.pose().distance_m == core.trajectory().distance_m[-1]
+    moved = np.interp(samples[start + 149, 0], truth.t_s, truth.distance_m)
+    assert abs(core.pose().distance_m - moved) < 0.002 * moved
+
+
+@pytest.mark.parametrize("interval", [0.005, 0.01])
+def test_an_update_interval_of_one_or_two_samples_counts_the_distance(loops_ideal, interval):
+    """Epochs of one sample (200 Hz updates) had counted none of its distance."""
+    samples, truth = loops_ideal
+    n = int(np.searchsorted(samples[:, 0], 30.0))
+    core = FilterCore(FilterConfig(initial_heading_deg=float(truth.heading_deg[0]),
+                                   update_interval_s=interval))
+    core.run(samples[:n])
+    moved = np.interp(samples[n - 1, 0], truth.t_s, truth.distance_m)
+    assert moved > 10.0 and abs(core.pose().distance_m - moved) < 0.002 * moved
+
+
 def test_gap_is_bridged_and_counted():
     samples, truth = _samples("straight", "ideal")
     core = FilterCore(FilterConfig(initial_heading_deg=float(truth.heading_deg[0])), record=True)

@@ -26,7 +26,12 @@ from wheelinsd.core.alignment import Aligner, Alignment
 from wheelinsd.core.attitude import cross, mat_vec
 from wheelinsd.core.config import FilterConfig
 from wheelinsd.core.ekf import ErrorStateEKF
-from wheelinsd.core.epocharrays import EpochArrays, epoch_arrays, epoch_arrays_compiled
+from wheelinsd.core.epocharrays import (
+    EpochArrays,
+    epoch_arrays,
+    epoch_arrays_compiled,
+    travelled,
+)
 from wheelinsd.core.interval import MeanToPoint
 from wheelinsd.core.layout import (
     ATT,
@@ -431,9 +436,22 @@ class FilterCore:
         return self._speed
 
     def odometer_m(self, t: float) -> float:
-        """`distance_m` carried from the last epoch to time ``t`` with its wheel speed: two
-        cores' distances compared at one time (their epochs may lie samples apart)."""
-        return self._distance + abs(self._speed) * (t - self._epoch_t)
+        """The distance travelled at time ``t``: `distance_m` (at the last epoch) plus the
+        samples since, by the epoch's own trapezoid of |wheel speed| (`travelled`; the same
+        bits the next epoch's trajectory gives them), the newest speed carried on to ``t``.
+        A pose between epochs, or two cores whose epochs lie samples apart, at one time."""
+        distance, speed, last = self._distance, self._speed, self._epoch_t
+        if self._rows and self.nav is not None:
+            rows = self._pending_rows()
+            t_rows = rows[:, SAMPLE_T]
+            dt = np.empty(len(t_rows))
+            dt[0] = t_rows[0] - last
+            np.subtract(t_rows[1:], t_rows[:-1], out=dt[1:])
+            speeds = wheel_speed(self.nav.corrected_gyro(rows), self._axle,
+                                 self.config.wheel_radius_m)
+            distance = float(travelled(dt, speeds, speed, distance)[-1])
+            speed, last = float(speeds[-1]), float(t_rows[-1])
+        return distance + abs(speed) * (t - last)
 
     def set_wheel_radius(self, radius_m: float) -> None:
         """Take a new wheel radius (an estimate from outside, `core.dual`) from now on."""
@@ -546,7 +564,8 @@ class FilterCore:
         rate the heading's rate; their variances from the gyro bias and scale-factor covariance,
         that sample's white noise (ARW^2 / dt) and, for the speed, the wheel radius' sigma. The
         INS velocity is not used: its covariance is propagated only at update epochs, so
-        between them it would understate the error (docs/stream.md).
+        between them it would understate the error (docs/stream.md). The distance is that at
+        the newest sample (`odometer_m`), not at the last epoch.
         """
         cfg = self.config
         P = self.ekf.P
@@ -595,7 +614,7 @@ class FilterCore:
         var_yaw = (float(jac @ P @ jac) + white + leak) / DEG**2
         return VehiclePose(
             t, wc[0], wc[1], wc[2], v[0], v[1], v[2],
-            roll, math.nan, heading, speed, self._distance, sn, se, sd, sv, sh,
+            roll, math.nan, heading, speed, self.odometer_m(t), sn, se, sd, sv, sh,
             self.status, cfg.model, self.status_reason, cov_ne, var_d, var_h,
             speed, var_fwd, math.degrees(yaw_rate), var_yaw,
         )

@@ -84,6 +84,25 @@ def forward_moments(c9: np.ndarray, gyro: np.ndarray, dt: np.ndarray, speed: np.
     return moments, path
 
 
+def travelled(dt: np.ndarray, speed: np.ndarray, speed0: float, distance0: float) -> np.ndarray:
+    """(k,) distance travelled at each sample, from ``distance0``: the trapezoid of |speed|
+    over the steps ``dt`` (``speed0`` the sample's before); the first sample's step is taken as
+    the second's (a gap before it is bridged, not driven at this speed), but for one sample
+    alone (an update interval of one sample, the samples since an epoch): its own."""
+    steps = dt.copy()
+    if len(dt) > 1:
+        steps[0] = dt[1]
+    spd = np.abs(speed)
+    both = np.empty(len(dt))
+    both[0] = abs(speed0)
+    both[1:] = spd[:-1]
+    both += spd
+    both *= 0.5
+    both *= steps
+    distance: np.ndarray = distance0 + np.cumsum(both)
+    return distance
+
+
 def epoch_arrays(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray,
                  scale6: np.ndarray, axle: np.ndarray, radius: float, m: int, speed0: float,
                  distance0: float, moments: bool = False) -> EpochArrays:
@@ -101,18 +120,7 @@ def epoch_arrays(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray
     gyro = sensors[:, CORRECTED_GYRO]
     c_all = dcms_from_quats(log[:, LOG_QUAT])
     speed = wheel_speed(gyro, axle, radius)
-    # distance: the trapezoid of |speed| over the steps; the first sample's step is taken as
-    # the second's (a gap before it is bridged, not driven at this speed)
-    steps = dt.copy()
-    steps[0] = dt[1] if k > 1 else 0.0
-    spd = np.abs(speed)
-    both = np.empty(k)
-    both[0] = abs(speed0)
-    both[1:] = spd[:-1]
-    both += spd
-    both *= 0.5
-    both *= steps
-    distance = distance0 + np.cumsum(both)
+    distance = travelled(dt, speed, speed0, distance0)
     sums, span = interval_sums(sample_terms(c_all, gyro, sensors[:, CORRECTED_ACCEL]), dt, m)
     if not moments:
         return EpochArrays(dt, sensors, c_all, speed, distance, sums, span)

@@ -254,7 +254,7 @@ def epoch(rows: np.ndarray, log: np.ndarray, t0: float, bias6: np.ndarray, scale
         elif k > 1:
             step = rows[1, 0] - rows[0, 0]
         else:
-            step = 0.0
+            step = dt  # an epoch of one sample: its own step (`epocharrays.travelled`)
         cur = abs(s)
         piece = ((prev + cur) * 0.5) * step
         run = piece if i == 0 else run + piece
