@@ -109,7 +109,10 @@ class Pose(Envelope, tag="pose", kw_only=True):
     heading_deg: Annotated[float, _doc(
         "vehicle heading (IMU heading - 90 deg), deg, clockwise from north")]
     speed_mps: Annotated[float, _doc("forward speed from the wheel rate, m/s")]
-    distance_m: Annotated[float, _doc("travelled distance, m")]
+    distance_m: Annotated[float, _doc(
+        "travelled distance at the pose's sample, m (the wheel speed's trapezoid; two modules: "
+        "the mean of the two wheels' at the pose time). Daemons before 2026-12-16 sent the "
+        "value of the last update epoch, up to `update_interval_s` behind")]
     std_pos_ned_m: Annotated[Vec3, _doc("position standard deviations, m")]
     std_vel_mps: Annotated[float, _doc("velocity standard deviation (rms of the three axes), m/s")]
     std_heading_deg: Annotated[float, _doc("heading standard deviation, deg")]
