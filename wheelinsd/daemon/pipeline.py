@@ -35,7 +35,7 @@ from wheelinsd.daemon.recorder import Recorder, host_clock
 from wheelinsd.daemon.sdnotify import Notifier
 from wheelinsd.errors import ConfigError
 from wheelinsd.outputs import registry, stream
-from wheelinsd.outputs.sink import Sink, SinkBase
+from wheelinsd.outputs.sink import Sink, SinkBase, takes_device
 from wheelinsd.outputs.udp import UdpSink
 from wheelinsd.schema.status import FilterStatus
 from wheelinsd.sources import Source, open_source
@@ -184,6 +184,9 @@ class Pipeline:
             method: [(sink, getattr(sink, method)) for sink in self.sinks
                      if _overrides(sink, method)]
             for method in ("pose", "health", "samples", "raw")}
+        # a vehicle's modules: raw chunks and samples with `device`, to the sinks that take it
+        self._to_device = {method: [(sink, emit) for sink, emit in self._to[method]
+                                    if takes_device(emit)] for method in ("samples", "raw")}
         self._clock = host_clock()
         self._chunk_ns: int | None = None  # monotonic receive stamp of the newest chunk
         self._newest_t = -math.inf  # device time of the newest sample stepped
@@ -237,11 +240,7 @@ class Pipeline:
         if self.recorder is not None:
             self.recorder.submit(host_ns, data)
         self._chunk_ns = host_ns
-        for sink, raw in self._to["raw"]:
-            try:
-                raw(host_ns, data)
-            except Exception:
-                self._sink_error(sink, "raw")
+        self._emit_raw(host_ns, data)
         try:
             rows = self.ingest.feed_rows(data)
             if self.ingest.device_info is not self._info_seen:
@@ -296,10 +295,33 @@ class Pipeline:
         if self._to["samples"]:
             self._emit_samples(np.array(rows))
 
-    def _emit_samples(self, samples: np.ndarray) -> None:
-        for sink, emit in self._to["samples"]:
+    def _emit_raw(self, host_ns: int, data: bytes, device: str | None = None) -> None:
+        """One raw chunk to the sinks (``device``: a vehicle module's side, see `Sink.raw`)."""
+        if device is None:
+            for sink, raw in self._to["raw"]:
+                try:
+                    raw(host_ns, data)
+                except Exception:
+                    self._sink_error(sink, "raw")
+            return
+        for sink, raw in self._to_device["raw"]:
             try:
-                emit(samples)
+                raw(host_ns, data, device=device)
+            except Exception:
+                self._sink_error(sink, "raw")
+
+    def _emit_samples(self, samples: np.ndarray, device: str | None = None) -> None:
+        """Samples to the sinks (``device``: a vehicle module's side, see `Sink.samples`)."""
+        if device is None:
+            for sink, emit in self._to["samples"]:
+                try:
+                    emit(samples)
+                except Exception:
+                    self._sink_error(sink, "samples")
+            return
+        for sink, emit in self._to_device["samples"]:
+            try:
+                emit(samples, device=device)
             except Exception:
                 self._sink_error(sink, "samples")
 

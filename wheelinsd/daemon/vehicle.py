@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import structlog
 
 from wheelinsd.core.axle_pose import AxlePose
@@ -67,6 +68,8 @@ class VehicleFeed:
         self.last_host: dict[str, int | None] = dict.fromkeys(SIDES)
         self.first_host: int | None = None
         self.losses = dict.fromkeys(SIDES, 0)
+        self.on_rows: Callable[[str, list[list[float]]], None] | None = None
+        """Given each chunk's decoded samples of a module on the timeline (the sinks')."""
 
     def handle(self, side: str, host_ns: int, data: bytes) -> int:
         """One chunk of one module; returns the number of its samples decoded."""
@@ -81,7 +84,10 @@ class VehicleFeed:
         self.last_host[side] = host_ns
         merger = self.merger
         if rows:
-            merger.push(side, self.timelines[side].map_rows(host_ns, rows))
+            mapped = self.timelines[side].map_rows(host_ns, rows)
+            merger.push(side, mapped)
+            if self.on_rows is not None:
+                self.on_rows(side, mapped)
         if merger.lost[side] and merger.last_t[side] > merger.frontier:
             # back with samples the fusion can still take (a restarted module's first ones
             # map into the past until its timeline steps: waiting for it would stall the pose)
@@ -102,7 +108,10 @@ class VehicleFeed:
         rows = self.ingests[side].flush().tolist()
         last = self.last_host[side]
         if rows and last is not None:
-            self.merger.push(side, self.timelines[side].map_rows(last, rows))
+            mapped = self.timelines[side].map_rows(last, rows)
+            self.merger.push(side, mapped)
+            if self.on_rows is not None:
+                self.on_rows(side, mapped)
         self.merger.finished[side] = True
         self.merger.release()
 
@@ -299,6 +308,15 @@ class VehiclePipeline(Pipeline):
         self.schedule = self.feed.schedule
         if self.recorder is not None:
             self.recorder.devices = len(SIDES)
+        for method in ("raw", "samples"):  # a sink for one module gets neither of two links
+            device_sinks = {sink.name for sink, _ in self._to_device[method]}
+            for sink, _ in self._to[method]:
+                if sink.name not in device_sinks:
+                    log.warning("sink_without_devices", sink=sink.name, method=method,
+                                problem=f"its {method}() takes no `device`: it gets none of "
+                                "the two modules'")
+        if self._to_device["samples"]:
+            self.feed.on_rows = self._module_samples
 
     @property
     def source_uri(self) -> str:
@@ -330,6 +348,7 @@ class VehiclePipeline(Pipeline):
         if self.recorder is not None:
             self.recorder.submit(host_ns, data, SIDES.index(side))
         self._chunk_ns = host_ns
+        self._emit_raw(host_ns, data, device=side)
         try:
             n = self.feed.handle(side, host_ns, data)
             info = self.feed.ingests[side].device_info
@@ -345,6 +364,10 @@ class VehiclePipeline(Pipeline):
             if self.stale:
                 self.stale = False
                 log.info("data_resumed", module=side)
+
+    def _module_samples(self, side: str, rows: list[list[float]]) -> None:
+        """A module's decoded samples (on the timeline) to the sinks, by its side."""
+        self._emit_samples(np.array(rows), device=side)
 
     def _device_convention_of(self, side: str) -> None:
         """A module's DeviceInfo that states a sample convention other than the one its wheel

@@ -12,10 +12,13 @@ Table `[foxglove]` (or `wheelinsd run --foxglove [HOST:PORT]`):
 
 Channels: `/pose` (foxglove.PoseInFrame in frame `world`), `/tf` (foxglove.FrameTransform
 world -> vehicle), `/fix` (foxglove.LocationFix, with an origin), `/health` (the health message,
-JSON with the JSON schema msgspec derives from `stream.Health`), `/imu` (JSON). Frames follow
-REP-103 so the 3D panel shows the ground as ground: `world` is east-north-up from the start point,
-`vehicle` is forward-left-up at the wheel centre. The vehicle pitch is not estimated: the
-orientation is level in pitch (roll and heading as the pose's).
+JSON with the JSON schema msgspec derives from `stream.Health`), `/imu` (JSON); a vehicle with
+two wheel modules has `/left/imu` and `/right/imu` instead (each module's samples, thinned on
+its own, on the vehicle's timeline; advertised with the first sample, when `/imu` is
+withdrawn). Frames follow REP-103 so the 3D panel shows the ground as ground: `world` is
+east-north-up from the start point, `vehicle` is forward-left-up at the wheel centre. The
+vehicle pitch is not estimated: the orientation is level in pitch (roll and heading as the
+pose's).
 
 The SDK's server runs in its own thread; `log()` only queues, so no call here blocks the event
 loop, and a slow viewer loses messages in its own queue, never the daemon's time. The SDK speaks
@@ -150,7 +153,8 @@ class FoxgloveSink(SinkBase):
         self._server: Any = None
         self._context: Any = None
         self._channels: dict[str, Any] = {}
-        self._next_imu = -math.inf
+        self._next_imu: dict[str | None, float] = {}  # per device: the next thinning point
+        self.device_counts: dict[str, int] = {}  # per-module `/SIDE/imu`: messages logged
 
     @classmethod
     def from_config(cls, table: Mapping[str, object]) -> FoxgloveSink:
@@ -258,20 +262,37 @@ class FoxgloveSink(SinkBase):
         channel.log(msgspec.json.encode(stream.to_json_safe(dict(message))))
         self.counts["health"] += 1
 
-    def samples(self, rows: np.ndarray) -> None:
-        """`/imu`: the first sample at or after each multiple of 1/imu_rate_hz."""
-        channel = self._channels.get("imu")
+    def samples(self, rows: np.ndarray, device: str | None = None) -> None:
+        """`/imu` (a vehicle's module: `/SIDE/imu`, ``device`` its side): the first sample at
+        or after each multiple of 1/imu_rate_hz."""
+        key = "imu" if device is None else f"imu:{device}"
+        channel = self._channels.get(key)
         if channel is None:
-            return
+            if device is None or not self._channels or self.imu_rate_hz <= 0:
+                return
+            single = self._channels.pop("imu", None)
+            if single is not None:  # a vehicle: no one-module /imu that stays empty
+                single.close()
+            channel = self._channels[key] = foxglove.Channel(
+                f"/{device}/imu", context=self._context,
+                schema=_schema(ImuSample, "wheelinsd.ImuSample"))
+            self.device_counts[f"/{device}/imu"] = 0
         rate = self.imu_rate_hz
+        next_imu = self._next_imu.get(device, -math.inf)
+        logged = 0
         for row in rows.tolist():
             k = row[0] * rate + 1e-6
-            if k < self._next_imu:
+            if k < next_imu:
                 continue
-            self._next_imu = math.floor(k) + 1
+            next_imu = math.floor(k) + 1
             channel.log(msgspec.json.encode(ImuSample(row[0], (row[1], row[2], row[3]),
                                                       (row[4], row[5], row[6]))))
-            self.counts["imu"] += 1
+            logged += 1
+        self._next_imu[device] = next_imu
+        if device is None:
+            self.counts["imu"] += logged
+        else:
+            self.device_counts[f"/{device}/imu"] += logged
 
     async def close(self) -> None:
         """Stop the server (viewers see the connection close)."""
@@ -283,7 +304,8 @@ class FoxgloveSink(SinkBase):
     def describe(self) -> dict[str, object]:
         """Address, messages logged per channel, viewer subscriptions per topic."""
         return {"address": self.address, "origin": list(self.origin) if self.origin else None,
-                "logged": {TOPICS[k]: v for k, v in self.counts.items()},
+                "logged": {**{TOPICS[k]: v for k, v in self.counts.items()},
+                           **self.device_counts},
                 "subscriptions": dict(self._listener.by_topic)}
 
 

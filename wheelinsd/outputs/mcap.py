@@ -12,6 +12,11 @@ Channels (docs/formats.md "MCAP"), all ``message_encoding = "json"``, schemas
   standard deviations, speed, distance (and status, model from the daemon);
 - ``/wheelinsd/health`` (``wheelinsd.Health``): the health message.
 
+A vehicle with two wheel modules has no ``/wheelinsd/raw`` and ``/wheelinsd/imu``: each module's
+link and samples are ``/wheelinsd/SIDE/raw`` and ``/wheelinsd/SIDE/imu`` (SIDE ``left``,
+``right``; the same schemas, the samples in frame ``imu_SIDE``; channel metadata ``device``).
+These per-link channels are registered with their first message (`device_topic`).
+
 Log time is the host receive clock (UTC ns) where it is known, else device time (ns from the
 first sample) and the file's metadata says which (``time_base``).
 """
@@ -89,6 +94,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                                    "(docs/stream.md)", {}), "additionalProperties": True},
 }
 
+DEVICE_TOPICS = ("/wheelinsd/raw", "/wheelinsd/imu")
+"""The per-link channels: one each per module of a vehicle (`device_topic`)."""
+_DEVICE_CHARS = frozenset("abcdefghijklmnopqrstuvwxyz0123456789_")
+
 TOPICS: dict[str, str] = {
     "/wheelinsd/raw": "wheelinsd.RawChunk",
     "/wheelinsd/imu": "wheelinsd.ImuSample",
@@ -97,6 +106,18 @@ TOPICS: dict[str, str] = {
     "/wheelinsd/state": "wheelinsd.VehicleState",
     "/wheelinsd/health": "wheelinsd.Health",
 }
+
+
+def device_topic(topic: str, device: str | None) -> str:
+    """``/wheelinsd/raw`` of the one-module daemon (``device`` None); ``/wheelinsd/left/raw``
+    of a vehicle's left module (the side is a ROS-style namespace after ``/wheelinsd``)."""
+    if device is None:
+        return topic
+    if topic not in DEVICE_TOPICS:
+        raise ValueError(f"{topic} is not a per-device channel ({', '.join(DEVICE_TOPICS)})")
+    if not device or not set(device) <= _DEVICE_CHARS:
+        raise ValueError(f"device {device!r}: expected lower-case letters, digits, _")
+    return f"/wheelinsd/{device}/{topic.rsplit('/', 1)[1]}"
 
 
 def _finite(value: Any) -> Any:
@@ -138,16 +159,29 @@ class McapLog:
         self.writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library=f"wheelinsd {__version__}")
         self.channels: dict[str, int] = {}
+        self.schemas: dict[str, int] = {}
         for topic, name in TOPICS.items():
             schema = self.writer.register_schema(name, "jsonschema",
                                                  json.dumps(SCHEMAS[name]).encode())
-            self.channels[topic] = self.writer.register_channel(topic, "json", schema)
+            self.schemas[name] = schema
+            if topic not in DEVICE_TOPICS:  # those with their first message
+                self.channels[topic] = self.writer.register_channel(topic, "json", schema)
         if metadata:
             self.writer.add_metadata("wheelinsd", dict(metadata))
         self.messages = 0
         self._seq: dict[str, int] = collections.defaultdict(int)
         self._written = stream.tell()
         self._pending = 0  # message bytes added since the stream last grew (a chunk was cut)
+
+    def _device_channel(self, topic: str, device: str | None) -> str:
+        """The topic of ``topic`` for ``device`` (`device_topic`), its channel registered with
+        the first message."""
+        name = device_topic(topic, device)
+        if name not in self.channels:
+            self.channels[name] = self.writer.register_channel(
+                name, "json", self.schemas[TOPICS[topic]],
+                metadata={} if device is None else {"device": device})
+        return name
 
     def _add(self, topic: str, log_ns: int, obj: Mapping[str, Any]) -> None:
         seq = self._seq[topic]
@@ -171,16 +205,22 @@ class McapLog:
         self.writer.flush()
         self._written, self._pending = self.stream.tell(), 0
 
-    def raw(self, log_ns: int, host_ns: int | None, data: bytes) -> None:
-        """One link chunk; ``host_ns`` None for a raw dump (no receive time)."""
-        self._add("/wheelinsd/raw", log_ns, {"host_ns": host_ns, "data": data})
+    def raw(self, log_ns: int, host_ns: int | None, data: bytes,
+            device: str | None = None) -> None:
+        """One link chunk; ``host_ns`` None for a raw dump (no receive time); ``device`` the
+        side of a vehicle's module (`device_topic`)."""
+        topic = self._device_channel("/wheelinsd/raw", device)
+        self._add(topic, log_ns, {"host_ns": host_ns, "data": data})
 
-    def samples(self, log_ns: np.ndarray, rows: np.ndarray) -> None:
-        """Fused samples ``(N, 7)`` [t_s, gyro xyz, accel xyz], one message each."""
+    def samples(self, log_ns: np.ndarray, rows: np.ndarray, device: str | None = None) -> None:
+        """Fused samples ``(N, 7)`` [t_s, gyro xyz, accel xyz], one message each; ``device``
+        the side of a vehicle's module (`device_topic`, frame ``imu_SIDE``)."""
+        topic = self._device_channel("/wheelinsd/imu", device)
+        frame = IMU_FRAME if device is None else f"{IMU_FRAME}_{device}"
         for ns, r in zip(log_ns.tolist(), np.asarray(rows, dtype=float).tolist(), strict=True):
             ns = int(ns)
-            self._add("/wheelinsd/imu", ns, {
-                "timestamp": _stamp(ns), "frame_id": IMU_FRAME, "t_dev_s": r[0],
+            self._add(topic, ns, {
+                "timestamp": _stamp(ns), "frame_id": frame, "t_dev_s": r[0],
                 "angular_velocity": {"x": r[1], "y": r[2], "z": r[3]},
                 "linear_acceleration": {"x": r[4], "y": r[5], "z": r[6]}})
 
@@ -279,7 +319,8 @@ class McapSink(SinkBase):
         self._opened_at = 0.0
         self._retry_at = 0.0
         self._serial = 0
-        self._host_ns = 0  # UTC receive time of the latest raw chunk: the samples' log time
+        self._host_ns: dict[str | None, int] = {}  # per device: UTC receive time of its
+        # latest raw chunk, the log time of its samples
         self._utc_offset = 0  # UTC minus monotonic ns, read at start (raw chunks' stamps)
         self.state = "idle"
         self.current: Path | None = None
@@ -339,16 +380,18 @@ class McapSink(SinkBase):
         ns = message.get("host_ns")
         self._put(("health", (ns if isinstance(ns, int) else time.time_ns(), _finite(message))))
 
-    def samples(self, rows: np.ndarray) -> None:
-        """Queue fused samples; their log time is the latest raw chunk's receive time."""
-        ns = self._host_ns or time.time_ns()
-        self._put(("samples", (ns, np.array(rows, dtype=float))))
+    def samples(self, rows: np.ndarray, device: str | None = None) -> None:
+        """Queue fused samples; their log time is the receive time of the latest raw chunk of
+        their link (``device``: a vehicle module's side, its own channel)."""
+        ns = self._host_ns.get(device) or time.time_ns()
+        self._put(("samples", (ns, (np.array(rows, dtype=float), device))))
 
-    def raw(self, host_ns: int, data: bytes) -> None:
+    def raw(self, host_ns: int, data: bytes, device: str | None = None) -> None:
         """Queue one raw link chunk (``host_ns`` its monotonic receive stamp, as captures
-        record it; its log time is that stamp on the UTC clock)."""
-        self._host_ns = host_ns + self._utc_offset
-        self._put(("raw", (host_ns, bytes(data))))
+        record it; its log time is that stamp on the UTC clock; ``device``: a vehicle
+        module's side, its own channel)."""
+        self._host_ns[device] = host_ns + self._utc_offset
+        self._put(("raw", (host_ns, (bytes(data), device))))
 
     async def close(self) -> None:
         """Write what is queued, finish the file and stop the thread."""
@@ -396,10 +439,12 @@ class McapSink(SinkBase):
         before = self._log.messages
         ns, value = payload
         if kind == "raw":
-            done = self._guard(lambda log: log.raw(ns + self._utc_offset, ns, value))
+            data, device = value
+            done = self._guard(lambda log: log.raw(ns + self._utc_offset, ns, data, device))
         elif kind == "samples":
-            done = self._guard(lambda log: log.samples(np.full(len(value), ns, dtype=np.int64),
-                                                       value))
+            rows, device = value
+            done = self._guard(lambda log: log.samples(np.full(len(rows), ns, dtype=np.int64),
+                                                       rows, device))
         elif kind == "pose":
             done = self._guard(lambda log: log.poses(np.array([ns]), pose_trajectory(value),
                                                      [value.as_dict()]))

@@ -3,14 +3,18 @@ implements, so that the pipeline calls outputs without knowing them (docs/daemon
 
 A sink is built from its config table (`name` is the table's name), started on the daemon's
 event loop, then fed on the loop's thread: every pose on the publish grid, the 1 Hz health
-message, the fused samples of every processed block and every raw link chunk. None of these
-calls may block (queue, drop and count instead); an exception raised by one is counted and
-logged by the pipeline and never reaches the other sinks or the filter.
+message, the fused samples of every processed block and every raw link chunk. The daemon of a
+vehicle with two wheel modules gives samples and raw chunks with ``device``, the module's side
+(`left`, `right`), and only to a sink whose method takes that keyword (so a sink written for
+one module never gets two links' data mixed up). None of these calls may block (queue, drop
+and count instead); an exception raised by one is counted and logged by the pipeline and
+never reaches the other sinks or the filter.
 """
 
 from __future__ import annotations
 
 import asyncio
+import inspect
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, ClassVar, Protocol, Self, runtime_checkable
 
@@ -45,12 +49,15 @@ class Sink(Protocol):
         """The health message (docs/stream.md), at `health_rate_hz` and once at shutdown."""
         ...
 
-    def samples(self, rows: np.ndarray) -> None:
-        """Fused SI samples (N, 7): t_s, gyro xyz rad/s, accel xyz m/s^2, board b frame."""
+    def samples(self, rows: np.ndarray, device: str | None = None) -> None:
+        """Fused SI samples (N, 7): t_s, gyro xyz rad/s, accel xyz m/s^2, board b frame.
+        ``device`` None: the one module's, t_s its device time; else the side of a vehicle's
+        module, t_s on the vehicle's host timeline (the poses' `t_dev_s`)."""
         ...
 
-    def raw(self, host_ns: int, data: bytes) -> None:
-        """Each raw link chunk as received (`host_ns`: monotonic receive stamp)."""
+    def raw(self, host_ns: int, data: bytes, device: str | None = None) -> None:
+        """Each raw link chunk as received (`host_ns`: monotonic receive stamp); ``device``
+        None: the one module's link, else the side of the vehicle's module it came from."""
         ...
 
     def set_origin(self, origin: Origin | None) -> None:
@@ -76,11 +83,22 @@ class SinkBase:
     def health(self, message: Mapping[str, object]) -> None:
         """Ignore the health message."""
 
-    def samples(self, rows: np.ndarray) -> None:
+    def samples(self, rows: np.ndarray, device: str | None = None) -> None:
         """Ignore the fused samples."""
 
-    def raw(self, host_ns: int, data: bytes) -> None:
+    def raw(self, host_ns: int, data: bytes, device: str | None = None) -> None:
         """Ignore the raw chunks."""
 
     def set_origin(self, origin: Origin | None) -> None:
         """Ignore the geodetic origin (a sink that gives latitude/longitude uses it)."""
+
+
+def takes_device(method: object) -> bool:
+    """Whether a sink's `raw` or `samples` accepts the ``device`` keyword (a vehicle's modules
+    go only to such a sink)."""
+    try:
+        parameters = inspect.signature(method).parameters  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False
+    return "device" in parameters or any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
