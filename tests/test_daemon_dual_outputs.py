@@ -7,6 +7,11 @@
   speaking the protocol) sees `/left/imu` and `/right/imu` thinned to `imu_rate_hz`, the same
   samples as the MCAP file's, and the one-module `/imu` withdrawn; a sink written for one module
   (no `device` keyword) gets neither link's data, and is named in a warning;
+- a module's DeviceInfo `imu_sample`: stated before its wheel's first sample is fused, that
+  wheel's filter is built with it (the poses are those of a configuration naming it, and the
+  recording replays them); stated later and different, it is flagged in health
+  `wheels.SIDE` and a warning naming the module and both values, the filter left as it runs; a
+  convention set in the configuration stays, with a warning;
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from wheelinsd.core.dual import SIDES
 from wheelinsd.daemon import config as daemon_config
 from wheelinsd.outputs import registry
 from wheelinsd.outputs.sink import SinkBase
+from wheelinsd.sources.base import Source
 
 mcap_reader = pytest.importorskip("mcap.reader", reason="the [mcap] extra is not installed")
 jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (test extra)")
@@ -281,3 +287,198 @@ def test_a_sink_without_device_gets_no_modules_data_and_is_named(tmp_path, toy_s
         assert both.by_device[side] == [sum(len(d) for _, d in records[side]),
                                         len(decoded[side])]
     assert pipeline.sink_errors == {"publish": 0, "onemodule": 0, "bymodule": 0}
+
+
+# -- a module's sample convention (DeviceInfo `imu_sample`) ------------------------------------
+
+
+class _Conductor:
+    """Hands the chunks of both modules out in their host order, one at a time."""
+
+    def __init__(self, merged: list[tuple[str, int, bytes]]) -> None:
+        self.merged = merged
+        self.pos = 0
+
+
+class ListSource(Source):
+    """One module's link: its chunks of a `_Conductor`, each handled before the next goes out
+    (so the vehicle daemon sees both links in the order of their receive stamps)."""
+
+    kind = "list"
+    finite = True
+
+    def __init__(self, side: str, conductor: _Conductor) -> None:
+        super().__init__(f"list://{side}")
+        self.side, self.conductor = side, conductor
+
+    async def chunks(self):
+        self._set_state("connected")
+        c = self.conductor
+        while True:
+            while c.pos < len(c.merged) and c.merged[c.pos][0] != self.side:
+                await asyncio.sleep(0)
+            if c.pos >= len(c.merged):
+                break
+            _, host_ns, data = c.merged[c.pos]
+            self.bytes_in += len(data)
+            yield host_ns, data  # the pipeline handles it before this resumes
+            c.pos += 1
+        self._set_state("finished")
+
+
+class PoseSink(SinkBase):
+    """Keeps every pose the daemon publishes."""
+
+    name = "keepposes"
+    last: PoseSink | None = None
+
+    def __init__(self) -> None:
+        self.poses: list[dict] = []
+        PoseSink.last = self
+
+    @classmethod
+    def from_config(cls, table):
+        return cls()
+
+    async def start(self, loop):
+        pass
+
+    def pose(self, pose, host_ns):
+        self.poses.append(pose.as_dict())
+
+    async def close(self):
+        pass
+
+    def describe(self):
+        return {}
+
+
+@pytest.fixture(scope="module")
+def mean_pair():
+    """Both modules sampling interval means, each stating it in its DeviceInfo (the first
+    chunk of its link); 20 s of stop-and-go (standstill, then driving)."""
+    from wheelinsd.sim.two_wheels import simulate_pair
+
+    pair = simulate_pair("stop-and-go", seed=1, duration=20.0, imu_sample="mean")
+    return pair, {s: list(pair.runs[s].chunks(batch=4)) for s in SIDES}
+
+
+def _module_toml(pair, side: str, **keys) -> dict:
+    """A module on a serial link (no installation of its own) with the simulator's mounting;
+    its `imu_sample` only if ``keys`` give it."""
+    table = {k: list(v) if isinstance(v, tuple) else v
+             for k, v in pair.installation(side).items() if k != "imu_sample"}
+    return {"source": f"serial:///dev/wheel-{side}?baud=921600", "name": f"rear-{side}",
+            **table, **keys}
+
+
+def run_vehicle(tmp_path, pair, chunks, **module_keys):
+    """The daemon over both links (chunks in host order) with a recorder; returns the
+    pipeline, its config, its poses and its log events."""
+    merged = sorted(((s, h, d) for s in SIDES for h, d in chunks[s]), key=lambda r: r[1])
+    conductor = _Conductor(merged)
+    registry.register(PoseSink)
+    try:
+        return _run_vehicle(conductor, pair, tmp_path, module_keys)
+    finally:
+        registry.unregister("keepposes")
+
+
+def _run_vehicle(conductor, pair, tmp_path, module_keys):
+    from structlog.testing import capture_logs
+
+    from wheelinsd.daemon.vehicle import VehiclePipeline
+
+    config = daemon_config.from_mapping({
+        "vehicle": {"track_width_m": pair.track_width_m},
+        "filter": {"initial_heading_deg": float(pair.truth.heading_deg[0])},
+        "publish": {"address": "udp://127.0.0.1:0", "stale_timeout_s": 3600},
+        "record": {"dir": str(tmp_path / "caps")},
+        "keepposes": {},
+        "modules": {s: _module_toml(pair, s, **module_keys.get(s, {})) for s in SIDES}})
+    with capture_logs() as logs:
+        pipeline = VehiclePipeline(config, sources={s: ListSource(s, conductor) for s in SIDES})
+        assert asyncio.run(pipeline.run()) == 0
+    assert PoseSink.last is not None and pipeline.pipeline_errors == 0
+    return pipeline, config, PoseSink.last.poses, logs
+
+
+def offline_poses(pair, chunks, imu_sample: str, epoch_ns: int) -> list[dict]:
+    """The poses of a feed whose modules are configured with ``imu_sample`` (DeviceInfo not
+    consulted), over the same chunks in the same order."""
+    from wheelinsd.core.config import FilterConfig
+    from wheelinsd.daemon.vehicle import VehicleFeed
+    from wheelinsd.daemon.vehicle import wheel_centre as centre
+
+    heading = float(pair.truth.heading_deg[0])
+    configs = {s: FilterConfig.from_mapping({
+        **dict(pair.installation(s)), "imu_sample": imu_sample, "initial_heading_deg": heading,
+        "initial_position_m": centre((0.0, 0.0, 0.0), heading, s, pair.track_width_m)})
+        for s in SIDES}
+    poses: list[dict] = []
+    feed = VehicleFeed(configs, pair.track_width_m, epoch_ns, 50.0, 0.5,
+                       lambda: poses.append(feed.pose().as_dict()))
+    for side, host_ns, data in sorted(((s, h, d) for s in SIDES for h, d in chunks[s]),
+                                      key=lambda r: r[1]):
+        feed.handle(side, host_ns, data)
+    for side in SIDES:
+        feed.finish(side)
+    return poses
+
+
+def _same(a: list[dict], b: list[dict]) -> bool:
+    keys = ("t_s", "north_m", "east_m", "heading_deg", "status")
+    return len(a) == len(b) and all(
+        [x[k] for k in keys] == [y[k] for k in keys] for x, y in zip(a, b, strict=True))
+
+
+def test_a_convention_stated_on_connecting_builds_the_wheels_filter_with_it(tmp_path,
+                                                                           mean_pair):
+    from wheelinsd.daemon.vehicle import replay_capture
+
+    pair, chunks = mean_pair
+    pipeline, config, poses, logs = run_vehicle(tmp_path, pair, chunks)
+    taken = {e["module"]: e["imu_sample"] for e in logs
+             if e["event"] == "imu_sample_from_device"}
+    assert taken == {"rear-left": "mean", "rear-right": "mean"}
+    wheels = pipeline.last_health["wheels"]
+    for side in SIDES:
+        assert (wheels[side]["imu_sample"], wheels[side]["imu_sample_device"],
+                wheels[side]["imu_sample_conflict"]) == ("mean", "mean", False)
+    assert poses[-1]["status"] == "navigating" and len(poses) > 500
+    # the poses of a vehicle configured for interval means, not those of point samples
+    assert _same(poses, offline_poses(pair, chunks, "mean", pipeline.epoch_ns))
+    assert not _same(poses, offline_poses(pair, chunks, "point", pipeline.epoch_ns))
+    # the recording holds the DeviceInfo: its replay takes it the same way
+    (capture,) = sorted((tmp_path / "caps").glob("*.wcap"))
+    replayed = [p.as_dict() for p in replay_capture(capture, config)]
+    assert _same(poses, replayed)
+
+
+def test_a_convention_stated_after_the_wheel_was_fed_is_flagged_not_taken(tmp_path, mean_pair):
+    pair, chunks = mean_pair
+    info, *link = chunks["left"]
+    late = {**chunks, "left": link[:150] + [(link[150][0], info[1])] + link[150:]}  # after 3 s
+    pipeline, _, poses, logs = run_vehicle(tmp_path, pair, late)
+    wheels = pipeline.last_health["wheels"]
+    assert (wheels["left"]["imu_sample"], wheels["left"]["imu_sample_device"],
+            wheels["left"]["imu_sample_conflict"]) == ("point", "mean", True)
+    assert (wheels["right"]["imu_sample"], wheels["right"]["imu_sample_conflict"]) == (
+        "mean", False)
+    (warning,) = [e for e in logs if e["event"] == "imu_sample_late"]
+    assert (warning["module"], warning["device"], warning["running"]) == (
+        "rear-left", "mean", "point")
+    assert "rear-left" in warning["problem"] and "'mean'" in warning["problem"]
+    assert warning["log_level"] == "warning" and warning["samples_fed"] > 0
+    assert [e["module"] for e in logs if e["event"] == "imu_sample_from_device"] == [
+        "rear-right"]
+    assert len(poses) > 500  # the vehicle goes on
+
+    # a convention the configuration sets stays (the user overrules the firmware), warned
+    pipeline, _, _, logs = run_vehicle(tmp_path / "set", pair, chunks,
+                                       left={"imu_sample": "point"})
+    wheels = pipeline.last_health["wheels"]
+    assert (wheels["left"]["imu_sample"], wheels["left"]["imu_sample_device"],
+            wheels["left"]["imu_sample_conflict"]) == ("point", "mean", False)
+    assert any(e["event"] == "imu_sample_mismatch" and e["module"] == "rear-left"
+               and e["configured"] == "point" for e in logs)

@@ -673,6 +673,17 @@ class DualCore:
         both wheels had an epoch (what `run` does after each event)."""
         self._after_feed(t_event, max(w.core.config.max_gap_s for w in self.wheels.values()))
 
+    def configure(self, side: str, config: FilterConfig) -> None:
+        """Build ``side``'s core anew with ``config`` (the daemon: what a module's DeviceInfo
+        states, `imu_sample`); only before any of its samples was fed, so nothing is lost."""
+        w = self.wheels[side]
+        if w.last_t is not None or w.core.counters["samples"] or side in self._dropped:
+            raise ValueError(f"the {side} wheel has been fed: its core cannot be rebuilt")
+        if config.model != w.core.config.model:
+            raise ValueError(f"both wheels must use the same model, got {config.model!r}")
+        w.core = FilterCore(config, record=self.record)
+        w.core.ekf.track_cross()
+
 
 @dataclass
 class _Geometry:

@@ -43,7 +43,7 @@ from wheelinsd.sources import Source, open_source
 from wheelinsd.sources.base import session_time
 
 if TYPE_CHECKING:
-    from firmware_protocol import Ack
+    from firmware_protocol import Ack, DeviceInfo
     from wheelinsd.core import FilterConfig, VehiclePose
     from wheelinsd.io.installation import Resolved
 
@@ -54,7 +54,9 @@ class VehicleFeed:
     """Chunks of both modules in arrival order -> `DualCore` -> `publish()` at each due pose."""
 
     def __init__(self, configs: dict[str, FilterConfig], track_width_m: float, epoch_ns: int,
-                 rate_hz: float, timeout_s: float, publish: Callable[[], None]) -> None:
+                 rate_hz: float, timeout_s: float, publish: Callable[[], None],
+                 device_config: Callable[[str, DeviceInfo], FilterConfig] | None = None,
+                 names: dict[str, str] | None = None) -> None:
         from wheelinsd.ingest import Ingest
 
         self.configs = configs
@@ -70,12 +72,64 @@ class VehicleFeed:
         self.losses = dict.fromkeys(SIDES, 0)
         self.on_rows: Callable[[str, list[list[float]]], None] | None = None
         """Given each chunk's decoded samples of a module on the timeline (the sinks')."""
+        self.device_config = device_config
+        """A module's FilterConfig with what its DeviceInfo states (`imu_sample`) in its
+        installation; None: the DeviceInfo changes nothing."""
+        self.names = names or {s: s for s in SIDES}
+        self._infos: dict[str, DeviceInfo | None] = dict.fromkeys(SIDES)
+        self.stated: dict[str, str | None] = dict.fromkeys(SIDES)
+        """The sample convention each module's DeviceInfo states (None: none stated)."""
+        self.conflicts: dict[str, bool] = dict.fromkeys(SIDES, False)
+        """A module stated, after its wheel had been fed, a convention its configuration
+        takes but its wheel filter does not run: flagged in health, never changed silently."""
 
     def handle(self, side: str, host_ns: int, data: bytes) -> int:
         """One chunk of one module; returns the number of its samples decoded."""
-        rows = self.ingests[side].feed_rows(data)
+        ingest = self.ingests[side]
+        rows = ingest.feed_rows(data)
+        if ingest.device_info is not self._infos[side]:  # before its samples reach the fusion
+            self._infos[side] = ingest.device_info
+            self.device_convention(side, ingest.device_info)
         self.receive(side, host_ns, rows)
         return len(rows)
+
+    def device_convention(self, side: str, info: DeviceInfo | None) -> None:
+        """A module's DeviceInfo stating its sample convention (`imu_sample`) joins its
+        installation (`installation.with_device`: a key set in `[filter]` or `[modules.SIDE]`
+        stays, with a warning). Before any of the wheel's samples is fed to the fusion (the
+        module sends it on connecting) the wheel's core is built with it; later, a convention
+        other than the one running is flagged (`conflicts`, health `wheels.SIDE`), not taken:
+        the wheel would have to align again, mid-run."""
+        stated = None if info is None else info.imu_sample
+        if stated is None:
+            return
+        self.stated[side] = stated
+        name = self.names[side]
+        wheel = self.core.wheels[side]
+        running = wheel.core.config.imu_sample
+        if self.device_config is None or info is None:
+            chosen, cfg = running, wheel.core.config
+        else:
+            cfg = self.device_config(side, info)
+            chosen = cfg.imu_sample
+        if chosen != stated:
+            log.warning("imu_sample_mismatch", module=name, side=side, device=stated,
+                        configured=chosen)
+        if chosen == running:
+            self.conflicts[side] = False
+            return
+        if self.merger.samples[side] == 0 and wheel.last_t is None:
+            self.core.configure(side, cfg)
+            self.configs[side] = cfg
+            self.conflicts[side] = False
+            log.info("imu_sample_from_device", module=name, side=side, imu_sample=chosen)
+            return
+        self.conflicts[side] = True
+        log.warning("imu_sample_late", module=name, side=side, device=stated, running=running,
+                    samples_fed=self.merger.samples[side],
+                    problem=f"module {name} ({side}) states imu_sample {stated!r} after its "
+                    f"wheel filter started with {running!r}: it keeps {running!r} (set "
+                    f"imu_sample in [modules.{side}] or restart the daemon)")
 
     def receive(self, side: str, host_ns: int, rows: list[list[float]]) -> None:
         """One chunk's decoded samples (device clock) received at ``host_ns``."""
@@ -148,6 +202,9 @@ class VehicleFeed:
                 "rejected_updates": core.counters["rejected_updates"],
                 "timeline_offset_s": tl.offset,
                 "timeline_steps": tl.steps,
+                "imu_sample": core.config.imu_sample,
+                "imu_sample_device": self.stated[s],
+                "imu_sample_conflict": self.conflicts[s],
             }
         return out
 
@@ -178,20 +235,28 @@ def module_configs(config: DaemonConfig, resolved: dict[str, Resolved]) -> dict[
 
     ``[filter] initial_position_m`` is the axle centre's: each wheel centre starts a half track
     to its side across ``initial_heading_deg`` (unless its own table gives its position)."""
+    return {side: module_config(config, side, resolved[side]) for side in SIDES}
+
+
+def module_config(config: DaemonConfig, side: str, resolved: Resolved) -> FilterConfig:
+    """One module's FilterConfig (`module_configs`)."""
     track = config.vehicle.track_width_m
     assert track is not None
-    out = {}
-    for side in SIDES:
-        try:
-            cfg = resolved[side].config()
-            if "initial_position_m" not in config.modules[side].filter:
-                cfg = resolved[side].config(initial_position_m=wheel_centre(
-                    cfg.initial_position_m, cfg.initial_heading_deg, side, track))
-            out[side] = cfg
-        except ConfigError as exc:
-            where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
-            raise ConfigError(f"{where}.{exc.key}", exc.problem) from None
-    return out
+    try:
+        cfg = resolved.config()
+        if "initial_position_m" not in config.modules[side].filter:
+            cfg = resolved.config(initial_position_m=wheel_centre(
+                cfg.initial_position_m, cfg.initial_heading_deg, side, track))
+        return cfg
+    except ConfigError as exc:
+        where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
+        raise ConfigError(f"{where}.{exc.key}", exc.problem) from None
+
+
+def device_module_config(config: DaemonConfig, resolved: dict[str, Resolved], side: str,
+                         info: DeviceInfo) -> FilterConfig:
+    """A module's FilterConfig with its DeviceInfo in its installation's base."""
+    return module_config(config, side, resolved[side].with_device(info))
 
 
 class _Sources(Source):
@@ -290,13 +355,14 @@ class VehiclePipeline(Pipeline):
             raise ConfigError("modules", "a vehicle needs [modules.left], [modules.right] and "
                               "vehicle.track_width_m")
         self.names = {s: config.modules[s].name or s for s in SIDES}
-        self._infos: dict[str, Any] = {}
         self.resolved = {s: module_installation(config, s) for s in SIDES}
         configs = module_configs(config, self.resolved)
         self.epoch_ns = time.monotonic_ns()
         self.feed = VehicleFeed(configs, config.vehicle.track_width_m, self.epoch_ns,
                                 config.publish.rate_hz, config.vehicle.module_timeout_s,
-                                self._publish_pose)
+                                self._publish_pose,
+                                functools.partial(device_module_config, config, self.resolved),
+                                self.names)
         self.module_sources = sources or {
             s: open_source(config.modules[s].source, session=DeviceSession()) for s in SIDES}
         for s, src in self.module_sources.items():
@@ -351,10 +417,6 @@ class VehiclePipeline(Pipeline):
         self._emit_raw(host_ns, data, device=side)
         try:
             n = self.feed.handle(side, host_ns, data)
-            info = self.feed.ingests[side].device_info
-            if info is not self._infos.get(side):
-                self._infos[side] = info
-                self._device_convention_of(side)
         except Exception:
             self._error()
             return
@@ -368,16 +430,6 @@ class VehiclePipeline(Pipeline):
     def _module_samples(self, side: str, rows: list[list[float]]) -> None:
         """A module's decoded samples (on the timeline) to the sinks, by its side."""
         self._emit_samples(np.array(rows), device=side)
-
-    def _device_convention_of(self, side: str) -> None:
-        """A module's DeviceInfo that states a sample convention other than the one its wheel
-        filter runs with is logged (the one-module daemon rebuilds its core instead; here both
-        wheels would have to align again): set `imu_sample` in [modules.SIDE] to match."""
-        info = self._infos.get(side)
-        stated = None if info is None else info.imu_sample
-        configured = self.feed.configs[side].imu_sample
-        if stated is not None and stated != configured:
-            log.warning("imu_sample_mismatch", module=side, device=stated, configured=configured)
 
     def health_fields(self) -> dict[str, Any]:
         """The single daemon's health figures over both modules (counters summed, the
@@ -456,7 +508,9 @@ def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
     assert config.vehicle.track_width_m is not None
     feed = VehicleFeed(module_configs(config, resolved), config.vehicle.track_width_m,
                        timeline["epoch_ns"], config.publish.rate_hz,
-                       config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()))
+                       config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()),
+                       functools.partial(device_module_config, config, resolved),
+                       {s: config.modules[s].name or s for s in SIDES})
     for side, host_ns, data in replay_records(path):
         feed.handle(side, host_ns, data)
     for side in SIDES:

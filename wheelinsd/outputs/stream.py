@@ -35,10 +35,11 @@ if TYPE_CHECKING:
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29470
 """The daemon's default publish address, `udp://127.0.0.1:29470`."""
-SCHEMA = (1, 3)
+SCHEMA = (1, 4)
 """1.1 added the handshake's `cookie` and `refused`, the pose's `status_reason` and the status
 `stale`; 1.2 added the pose's covariances, body twist and `pitch_deg` = NaN (not estimated);
-1.3 the health's `wheels` (a vehicle with two modules)."""
+1.3 the health's `wheels` (a vehicle with two modules); 1.4 each wheel's `imu_sample`,
+`imu_sample_device` and `imu_sample_conflict`."""
 STATUSES = ("aligning", "navigating", "degraded", "fault", "stale")
 CONTROL_KINDS = ("subscribe", "unsubscribe")
 """Consumer to daemon."""
@@ -222,7 +223,11 @@ class Health(Envelope, tag="health", kw_only=True):
         "`late_samples` (arrived for a time already fused: dropped), `filter_status` and "
         "`filter_status_reason` (its own wheel filter's), `crc_errors`, `bytes_skipped`, "
         "`seq_gaps`, `sample_gaps`, `rejected_updates`, `timeline_offset_s` (its device clock "
-        "to the host receive clock, s; null before a sample) and `timeline_steps`. Since 1.3")] = {}
+        "to the host receive clock, s; null before a sample) and `timeline_steps`. Since 1.3; "
+        "since 1.4 also `imu_sample` (the sample convention its filter runs with), "
+        "`imu_sample_device` (the one its DeviceInfo states; null: none) and "
+        "`imu_sample_conflict` (true: the module stated, after its wheel had been fed, a "
+        "convention its configuration would take but its filter does not run)")] = {}
 
 
 class Subscribe(Envelope, tag="subscribe", kw_only=True):
