@@ -12,14 +12,22 @@
   recording replays them); stated later and different, it is flagged in health
   `wheels.SIDE` and a warning naming the module and both values, the filter left as it runs; a
   convention set in the configuration stays, with a warning;
+- the kernel: the vehicle daemon's wheel cores run the strapdown's Python loop by their own
+  choice (`FilterCore(kernel=...)`), the process environment untouched and numba never loaded,
+  an explicit `WHEELINSD_KERNEL` still obeyed; a core's choice gives the same bits as the other
+  kernel, and an unknown one is refused naming `kernel`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import base64
+import importlib.util
 import json
+import os
+import subprocess
 import struct
+import sys
 
 import numpy as np
 import pytest
@@ -482,3 +490,100 @@ def test_a_convention_stated_after_the_wheel_was_fed_is_flagged_not_taken(tmp_pa
             wheels["left"]["imu_sample_conflict"]) == ("point", "mean", False)
     assert any(e["event"] == "imu_sample_mismatch" and e["module"] == "rear-left"
                and e["configured"] == "point" for e in logs)
+
+
+# -- the wheel cores' kernel --------------------------------------------------------------------
+
+_KERNEL_PROBE = """
+import json, os, sys
+from wheelinsd.core import kernels
+from wheelinsd.core.core import FilterCore
+from wheelinsd.daemon import config as daemon_config
+from wheelinsd.daemon.vehicle import VehiclePipeline
+from wheelinsd.sim.two_wheels import simulate_pair
+
+before = dict(os.environ)
+config = daemon_config.load(sys.argv[1])
+pipeline = VehiclePipeline(config)
+pair = simulate_pair("stop-and-go", seed=0, duration=14.0)
+chunks = sorted(((s, h, d) for s in ("left", "right") for h, d in pair.runs[s].chunks(batch=4)),
+                key=lambda r: r[1])
+for side, host_ns, data in chunks:
+    pipeline.feed.handle(side, host_ns, data)
+print(json.dumps({
+    "env_unchanged": dict(os.environ) == before,
+    "cores": [w.core.kernel for w in pipeline.feed.core.wheels.values()],
+    "navigating": [str(w.core.status) for w in pipeline.feed.core.wheels.values()],
+    "numba_loaded": "numba" in sys.modules,
+    "other_core": FilterCore().kernel,
+    "process_choice": kernels.choice(),
+}))
+"""
+
+
+def _probe(tmp_path, env_kernel: str | None) -> dict:
+    from test_daemon_e2e import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k != "WHEELINSD_KERNEL"}
+    if env_kernel is not None:
+        env["WHEELINSD_KERNEL"] = env_kernel
+    done = subprocess.run([sys.executable, "-c", _KERNEL_PROBE,
+                           str(ROOT / "configs" / "two-wheels.toml")], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_the_vehicle_daemon_picks_its_cores_kernel_and_changes_no_environment(tmp_path):
+    got = _probe(tmp_path, None)
+    assert got["env_unchanged"]  # no WHEELINSD_KERNEL set behind the user's back
+    assert got["cores"] == ["python", "python"]
+    assert "navigating" in got["navigating"]  # the cores ran (not just were built)
+    assert not got["numba_loaded"]
+    # nothing else in the process is changed: another core follows the variable (auto)
+    assert got["other_core"] is None and got["process_choice"] == "auto"
+    if importlib.util.find_spec("numba") is not None:  # the user's explicit choice stands
+        assert _probe(tmp_path, "numba")["cores"] == [None, None]
+
+
+needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None,
+                                 reason="numba is not installed (the [fast] extra)")
+
+
+@needs_numba
+def test_a_cores_own_kernel_gives_the_same_bits_as_the_other(monkeypatch):
+    """`DualCore.run` (whole arrays: the compiled kernel takes its blocks) with the Python loop
+    chosen per core, and with numba chosen per core, the variable saying the opposite."""
+    from wheelinsd.core.config import FilterConfig
+    from wheelinsd.core.dual import AxleConfig, DualCore
+    from wheelinsd.sim.two_wheels import simulate_pair
+
+    pair = simulate_pair("stop-and-go", seed=0, duration=40.0)
+    samples = {s: pair.runs[s].samples() for s in SIDES}
+    configs = {s: FilterConfig.from_mapping(dict(pair.installation(s))) for s in SIDES}
+    runs = {}
+    for kernel, env in (("python", "numba"), ("numba", "python")):
+        monkeypatch.setenv("WHEELINSD_KERNEL", env)
+        dual = DualCore(configs, AxleConfig(pair.track_width_m), record=True, kernel=kernel)
+        dual.run(samples)
+        dual.finish()
+        runs[kernel] = dual
+    from wheelinsd.core import kernels
+
+    assert kernels.enabled("numba") and not kernels.enabled("python")  # two paths were taken
+    assert {w.core.kernel for w in runs["numba"].wheels.values()} == {"numba"}
+    a, b = (runs[k].trajectory().as_array() for k in ("python", "numba"))
+    assert len(a) > 1000 and np.array_equal(a, b, equal_nan=True)
+    assert runs["python"].counters == runs["numba"].counters
+    for side in SIDES:
+        assert np.array_equal(runs["python"].wheels[side].core.ekf.P,
+                              runs["numba"].wheels[side].core.ekf.P)
+
+
+def test_an_unknown_kernel_is_refused_naming_it():
+    from wheelinsd.core.core import FilterCore
+    from wheelinsd.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        FilterCore(kernel="fortran")
+    assert err.value.key == "kernel" and "fortran" in str(err.value)

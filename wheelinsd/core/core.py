@@ -67,9 +67,12 @@ SUSPECT_REJECTIONS = 2  # this many rejections in a row: the covariance may no l
 class FilterCore:
     """Wheel-INS filter core; see the module docstring and docs/filter.md."""
 
-    def __init__(self, config: FilterConfig | None = None, record: bool = False) -> None:
+    def __init__(self, config: FilterConfig | None = None, record: bool = False,
+                 kernel: str | None = None) -> None:
         cfg = config or FilterConfig()
         self.config = cfg
+        self.kernel = None if kernel is None else kernels.choice(kernel)
+        """This core's strapdown kernel (`kernels.choice`); None: ``WHEELINSD_KERNEL``'s."""
         self.wheel = Wheel.from_config(cfg)
         self._axle = self.wheel.axle
         self.ekf = ErrorStateEKF(cfg, self._axle)
@@ -155,7 +158,7 @@ class FilterCore:
             good = self._means.run(good)
         # With the kernel the blocks stay arrays: no Python list per row (0.35 us a sample,
         # and full garbage collections set off by the many small lists).
-        fast = prefers_arrays()
+        fast = prefers_arrays(self.kernel)
         rows = None if fast else good.tolist()
         self._fast = fast
         try:
@@ -256,9 +259,9 @@ class FilterCore:
         nav = self.nav
         assert nav is not None
         logs = self._log
-        if array is not None and len(array) >= kernels.MIN_ROWS and prefers_arrays():
+        if array is not None and len(array) >= kernels.MIN_ROWS and prefers_arrays(self.kernel):
             log = np.empty((len(array), LOG_LEN))
-            propagate(nav.state, array, nav.correction, self.config.gravity, log)
+            propagate(nav.state, array, nav.correction, self.config.gravity, log, self.kernel)
             logs.append(log)
             return
         flat = logs[-1] if logs else None
@@ -339,7 +342,7 @@ class FilterCore:
         self._rows = []
         self._log = []
         t = rows[:, SAMPLE_T]
-        kernel = kernels.epoch_kernel() if self._fast else None
+        kernel = kernels.epoch_kernel(self.kernel) if self._fast else None
         args = (rows, log, self._epoch_t, nav.bias6, nav.scale6, self._axle,
                 cfg.wheel_radius_m, cfg.propagation_samples, self._speed, self._distance)
         # the model's moments: from the kernel with the rest, or from numpy by the model

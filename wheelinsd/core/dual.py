@@ -109,7 +109,7 @@ class DualCore:
     """Both rear wheels' cores and their rigid-axle fusion; see the module docstring."""
 
     def __init__(self, configs: dict[str, FilterConfig], axle: AxleConfig,
-                 record: bool = False) -> None:
+                 record: bool = False, kernel: str | None = None) -> None:
         if sorted(configs) != sorted(SIDES):
             raise ValueError(f"configs for {sorted(configs)}; expected left and right")
         models = {c.model for c in configs.values()}
@@ -117,7 +117,8 @@ class DualCore:
             raise ValueError(f"both wheels must use the same model, got {sorted(models)}")
         self.axle = axle
         self.record = record
-        self.wheels = {s: _Wheel(s, FilterCore(configs[s], record=record),
+        self.kernel = kernel  # every wheel core's strapdown kernel (`FilterCore`'s `kernel`)
+        self.wheels = {s: _Wheel(s, FilterCore(configs[s], record=record, kernel=kernel),
                                  side_sign(s)) for s in SIDES}
         for w in self.wheels.values():
             w.core.ekf.track_cross()
@@ -187,7 +188,7 @@ class DualCore:
             # The module is back after its silence: a fresh core aligns at the next standstill
             # and then takes its position and heading over from the other wheel (`_adopt`).
             self._retired[side] = w.core
-            w.core = FilterCore(w.core.config, record=self.record)
+            w.core = FilterCore(w.core.config, record=self.record, kernel=self.kernel)
             w.core.ekf.track_cross()
             self._rejoining.add(side)
             self.cross = np.zeros((NA, NA))
@@ -681,7 +682,7 @@ class DualCore:
             raise ValueError(f"the {side} wheel has been fed: its core cannot be rebuilt")
         if config.model != w.core.config.model:
             raise ValueError(f"both wheels must use the same model, got {config.model!r}")
-        w.core = FilterCore(config, record=self.record)
+        w.core = FilterCore(config, record=self.record, kernel=self.kernel)
         w.core.ekf.track_cross()
 
 

@@ -13,7 +13,9 @@ imports it, so the daemon's memory does not grow by numba's ~170 MB of resident 
 (docs/filter.md, "Speed").
 
 The switch: environment variable ``WHEELINSD_KERNEL`` = ``auto`` (default: numba when
-installed), ``numba`` (required: an error if it is not installed) or ``python`` (never).
+installed), ``numba`` (required: an error if it is not installed) or ``python`` (never); a core
+built with its own choice (`FilterCore(kernel=...)`, the same values) uses that one instead,
+whatever the variable says (the two-module daemon's cores: docs/daemon.md "Two modules").
 """
 
 from __future__ import annotations
@@ -35,19 +37,22 @@ MIN_ROWS = 16  # below this the Python loop is as fast as a call into the kernel
 _compiled: dict[str, dict[str, Callable[..., Any]] | None] = {}
 
 
-def choice() -> str:
-    """The kernel choice from ``WHEELINSD_KERNEL`` (``auto`` when unset); refused if unknown."""
-    value = os.environ.get(ENV, "auto").strip().lower() or "auto"
+def choice(kernel: str | None = None) -> str:
+    """``kernel`` (a core's own choice) or, when None, the choice of ``WHEELINSD_KERNEL``
+    (``auto`` when unset); an unknown value is refused naming ``kernel`` or the variable."""
+    key = ENV if kernel is None else "kernel"
+    text = os.environ.get(ENV, "auto") if kernel is None else kernel
+    value = text.strip().lower() or "auto"
     if value not in CHOICES:
-        raise ConfigError(ENV, f"{value!r} is not one of {', '.join(CHOICES)}")
+        raise ConfigError(key, f"{value!r} is not one of {', '.join(CHOICES)}")
     return value
 
 
-def _kernels() -> dict[str, Callable[..., Any]] | None:
-    """The compiled functions for the current choice (by name), or None for numpy/Python.
+def _kernels(kernel: str | None = None) -> dict[str, Callable[..., Any]] | None:
+    """The compiled functions for the choice (`choice`, by name), or None for numpy/Python.
 
     Each is compiled (or loaded from numba's on-disk cache) on its first call per process."""
-    mode = choice()
+    mode = choice(kernel)
     if mode == "python":
         return None
     if mode not in _compiled:
@@ -64,16 +69,16 @@ def _kernels() -> dict[str, Callable[..., Any]] | None:
     return _compiled[mode]
 
 
-def strapdown_kernel() -> Callable[..., Any] | None:
-    """The compiled `strapdown` for the current choice, or None for the Python loop."""
-    kernels = _kernels()
+def strapdown_kernel(kernel: str | None = None) -> Callable[..., Any] | None:
+    """The compiled `strapdown` for the choice (`choice`), or None for the Python loop."""
+    kernels = _kernels(kernel)
     return None if kernels is None else kernels["strapdown"]
 
 
-def epoch_kernel() -> Callable[..., Any] | None:
-    """The compiled `epoch` for the current choice, or None for numpy
+def epoch_kernel(kernel: str | None = None) -> Callable[..., Any] | None:
+    """The compiled `epoch` for the choice (`choice`), or None for numpy
     (`epocharrays.epoch_arrays`)."""
-    kernels = _kernels()
+    kernels = _kernels(kernel)
     return None if kernels is None else kernels["epoch"]
 
 
@@ -99,9 +104,9 @@ def warm() -> float:
     return time.perf_counter() - t0
 
 
-def enabled() -> bool:
-    """True if blocks of rows go through the compiled kernel."""
-    return strapdown_kernel() is not None
+def enabled(kernel: str | None = None) -> bool:
+    """True if blocks of rows go through the compiled kernel (for the choice, `choice`)."""
+    return strapdown_kernel(kernel) is not None
 
 
 def strapdown(state: np.ndarray, rows: np.ndarray, correction: np.ndarray, gravity: float,

@@ -80,6 +80,7 @@ def propagate(
     correction: Sequence[float] = NO_CORRECTION,
     gravity: float = GRAVITY,
     qlog: list[float] | np.ndarray | None = None,
+    kernel: str | None = None,
 ) -> tuple[float, float, float, float, float, float]:
     """Integrate the rows ``(t, gx, gy, gz, ax, ay, az)`` into ``state`` (in place).
 
@@ -91,15 +92,15 @@ def propagate(
     corrected (wx, wy, wz, fx, fy, fz) of the last row.
 
     An (k, 7) float array of at least `kernels.MIN_ROWS` rows goes through the compiled
-    kernel when it is enabled (`kernels`: same operations, same bits); anything else through
-    the Python loop below.
+    kernel when it is enabled (`kernels`: same operations, same bits; ``kernel`` a core's own
+    choice, `kernels.choice`); anything else through the Python loop below.
     """
     if isinstance(rows, np.ndarray):
         if rows.ndim != 2 or rows.shape[1] != 7:
             raise ValueError(f"rows must be an (k, 7) array, got shape {rows.shape}")
-        kernel = kernels.strapdown_kernel() if len(rows) >= kernels.MIN_ROWS else None
-        if kernel is not None:
-            return _propagate_compiled(kernel, state, rows, correction, gravity, qlog)
+        compiled = kernels.strapdown_kernel(kernel) if len(rows) >= kernels.MIN_ROWS else None
+        if compiled is not None:
+            return _propagate_compiled(compiled, state, rows, correction, gravity, qlog)
         rows = rows.tolist()  # Python floats: unpacking numpy rows costs 3x the loop
     if isinstance(qlog, np.ndarray):
         if qlog.shape != (len(rows), 10):
@@ -188,10 +189,10 @@ def propagate(
     return wx, wy, wz, fx, fy, fz
 
 
-def prefers_arrays() -> bool:
+def prefers_arrays(kernel: str | None = None) -> bool:
     """True if `propagate` should be given blocks as (k, 7) arrays (the compiled kernel is
-    enabled); else Python lists of rows are cheaper (no conversion)."""
-    return kernels.enabled()
+    enabled, for ``kernel``: `kernels.choice`); else Python lists of rows are cheaper."""
+    return kernels.enabled(kernel)
 
 
 def _propagate_compiled(

@@ -56,13 +56,13 @@ class VehicleFeed:
     def __init__(self, configs: dict[str, FilterConfig], track_width_m: float, epoch_ns: int,
                  rate_hz: float, timeout_s: float, publish: Callable[[], None],
                  device_config: Callable[[str, DeviceInfo], FilterConfig] | None = None,
-                 names: dict[str, str] | None = None) -> None:
+                 names: dict[str, str] | None = None, kernel: str | None = None) -> None:
         from wheelinsd.ingest import Ingest
 
         self.configs = configs
         self.ingests = {s: Ingest() for s in SIDES}
         self.timelines = {s: HostTimeline(epoch_ns) for s in SIDES}
-        self.core = DualCore(configs, AxleConfig(track_width_m))
+        self.core = DualCore(configs, AxleConfig(track_width_m), kernel=kernel)
         self.axle = AxlePose(self.core)
         self.schedule = PoseSchedule(rate_hz)
         self.merger = AxleMerger(self.core, self.schedule.due, publish)
@@ -209,6 +209,18 @@ class VehicleFeed:
         return out
 
 
+def feed_kernel() -> str | None:
+    """The wheel cores' strapdown kernel in the daemon: the Python loop, unless
+    ``WHEELINSD_KERNEL`` is set (then None: its choice). The merger feeds the cores a few rows
+    at a time, where the compiled kernel (same bits, `core/kernels.py`) buys no CPU and would
+    load numba's LLVM (+61 MB RSS; 60 s of two modules: 2.30 s CPU in Python against 2.48 s
+    with it, docs/daemon.md "Two modules"). A choice of these cores only: nothing else in the
+    process (another core, `wheelinsd replay`'s whole-array runs) is changed."""
+    from wheelinsd.core import kernels
+
+    return None if os.environ.get(kernels.ENV, "").strip() else "python"
+
+
 def module_installation(config: DaemonConfig, side: str) -> Resolved:
     """One module's filter configuration: its source's installation (a scenario's, a
     capture's) under the common ``[filter]`` and then its own ``[modules.SIDE]`` keys."""
@@ -344,13 +356,7 @@ class VehiclePipeline(Pipeline):
     def __init__(self, config: DaemonConfig, sources: dict[str, Source] | None = None,
                  notifier: Notifier | None = None) -> None:
         from firmware_protocol import DeviceSession
-        from wheelinsd.core import kernels
 
-        # The merger feeds the cores a few rows at a time: the compiled strapdown kernel (same
-        # bits, kernels.py) buys no CPU there and would load numba's LLVM (+61 MB RSS; 60 s of
-        # two modules: 2.30 s CPU in Python against 2.48 s with it, docs/daemon.md). An
-        # explicit WHEELINSD_KERNEL stays as set.
-        os.environ.setdefault(kernels.ENV, "python")
         if sorted(config.modules) != sorted(SIDES) or config.vehicle.track_width_m is None:
             raise ConfigError("modules", "a vehicle needs [modules.left], [modules.right] and "
                               "vehicle.track_width_m")
@@ -362,7 +368,7 @@ class VehiclePipeline(Pipeline):
                                 config.publish.rate_hz, config.vehicle.module_timeout_s,
                                 self._publish_pose,
                                 functools.partial(device_module_config, config, self.resolved),
-                                self.names)
+                                self.names, kernel=feed_kernel())
         self.module_sources = sources or {
             s: open_source(config.modules[s].source, session=DeviceSession()) for s in SIDES}
         for s, src in self.module_sources.items():
@@ -510,7 +516,7 @@ def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
                        timeline["epoch_ns"], config.publish.rate_hz,
                        config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()),
                        functools.partial(device_module_config, config, resolved),
-                       {s: config.modules[s].name or s for s in SIDES})
+                       {s: config.modules[s].name or s for s in SIDES}, kernel=feed_kernel())
     for side, host_ns, data in replay_records(path):
         feed.handle(side, host_ns, data)
     for side in SIDES:
