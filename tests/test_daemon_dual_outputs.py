@@ -25,8 +25,8 @@ import base64
 import importlib.util
 import json
 import os
-import subprocess
 import struct
+import subprocess
 import sys
 
 import numpy as np
@@ -521,7 +521,7 @@ print(json.dumps({
 """
 
 
-def _probe(tmp_path, env_kernel: str | None) -> dict:
+def _probe(env_kernel: str | None) -> dict:
     from test_daemon_e2e import ROOT
 
     env = {k: v for k, v in os.environ.items() if k != "WHEELINSD_KERNEL"}
@@ -534,8 +534,8 @@ def _probe(tmp_path, env_kernel: str | None) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_the_vehicle_daemon_picks_its_cores_kernel_and_changes_no_environment(tmp_path):
-    got = _probe(tmp_path, None)
+def test_the_vehicle_daemon_picks_its_cores_kernel_and_changes_no_environment():
+    got = _probe(None)
     assert got["env_unchanged"]  # no WHEELINSD_KERNEL set behind the user's back
     assert got["cores"] == ["python", "python"]
     assert "navigating" in got["navigating"]  # the cores ran (not just were built)
@@ -543,7 +543,7 @@ def test_the_vehicle_daemon_picks_its_cores_kernel_and_changes_no_environment(tm
     # nothing else in the process is changed: another core follows the variable (auto)
     assert got["other_core"] is None and got["process_choice"] == "auto"
     if importlib.util.find_spec("numba") is not None:  # the user's explicit choice stands
-        assert _probe(tmp_path, "numba")["cores"] == [None, None]
+        assert _probe("numba")["cores"] == [None, None]
 
 
 needs_numba = pytest.mark.skipif(importlib.util.find_spec("numba") is None,

@@ -12,7 +12,9 @@ bit.
 
 `VehiclePipeline` is the single-module `Pipeline` with the feed in place of its ingest and
 core: the same sinks, recorder, health loop, stale watch, signals and shutdown; one task per
-module source. docs/daemon.md, "Two modules".
+module source. The sinks get each module's raw chunks and samples with its side (``device``);
+a module's DeviceInfo sample convention builds its wheel's filter when it comes in time
+(`VehicleFeed.device_convention`). docs/daemon.md, "Two modules".
 """
 
 from __future__ import annotations

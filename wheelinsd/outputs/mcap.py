@@ -74,7 +74,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "wheelinsd.ImuSample": _schema(
         "wheelinsd.ImuSample", "One fused IMU sample in the board b frame, SI units",
         {"timestamp": _TIME, "frame_id": {"type": "string"},
-         "t_dev_s": {"type": "number", "description": "device time from the first sample"},
+         "t_dev_s": {"type": "number", "description": "device time from the first sample (a "
+                     "vehicle's module, /wheelinsd/SIDE/imu: the vehicle's timeline, as the "
+                     "poses' t_dev_s)"},
          "angular_velocity": _VEC3, "linear_acceleration": _VEC3}),
     "foxglove.PoseInFrame": _schema(
         "foxglove.PoseInFrame", "A timestamped pose for an object in a reference frame",
