@@ -61,7 +61,11 @@ async def watch_foxglove(pipeline, sink) -> tuple[dict, dict, set]:
     """Run the daemon; a viewer subscribes to every channel advertised, also those advertised
     later, until the run ends. Returns ({topic: channel}, {topic: [message]}, topics withdrawn)."""
     run = asyncio.create_task(pipeline.run())
+    deadline = asyncio.get_running_loop().time() + 30.0
     while not sink._channels:
+        if run.done():  # it ended before its server was up: say why
+            raise AssertionError(f"the daemon ended before serving: {run.result()!r}")
+        assert asyncio.get_running_loop().time() < deadline, "the Foxglove server never started"
         await asyncio.sleep(0.01)
     websockets = pytest.importorskip("websockets", reason="websockets is not installed")
     channels: dict[int, dict] = {}
