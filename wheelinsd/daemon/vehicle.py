@@ -12,7 +12,9 @@ bit.
 
 `VehiclePipeline` is the single-module `Pipeline` with the feed in place of its ingest and
 core: the same sinks, recorder, health loop, stale watch, signals and shutdown; one task per
-module source. docs/daemon.md, "Two modules".
+module source. The sinks get each module's raw chunks and samples with its side (``device``);
+a module's DeviceInfo sample convention builds its wheel's filter when it comes in time
+(`VehicleFeed.device_convention`). docs/daemon.md, "Two modules".
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import structlog
 
 from wheelinsd.core.axle_pose import AxlePose
@@ -42,7 +45,7 @@ from wheelinsd.sources import Source, open_source
 from wheelinsd.sources.base import session_time
 
 if TYPE_CHECKING:
-    from firmware_protocol import Ack
+    from firmware_protocol import Ack, DeviceInfo
     from wheelinsd.core import FilterConfig, VehiclePose
     from wheelinsd.io.installation import Resolved
 
@@ -53,13 +56,15 @@ class VehicleFeed:
     """Chunks of both modules in arrival order -> `DualCore` -> `publish()` at each due pose."""
 
     def __init__(self, configs: dict[str, FilterConfig], track_width_m: float, epoch_ns: int,
-                 rate_hz: float, timeout_s: float, publish: Callable[[], None]) -> None:
+                 rate_hz: float, timeout_s: float, publish: Callable[[], None],
+                 device_config: Callable[[str, DeviceInfo], FilterConfig] | None = None,
+                 names: dict[str, str] | None = None, kernel: str | None = None) -> None:
         from wheelinsd.ingest import Ingest
 
         self.configs = configs
         self.ingests = {s: Ingest() for s in SIDES}
         self.timelines = {s: HostTimeline(epoch_ns) for s in SIDES}
-        self.core = DualCore(configs, AxleConfig(track_width_m))
+        self.core = DualCore(configs, AxleConfig(track_width_m), kernel=kernel)
         self.axle = AxlePose(self.core)
         self.schedule = PoseSchedule(rate_hz)
         self.merger = AxleMerger(self.core, self.schedule.due, publish)
@@ -67,12 +72,66 @@ class VehicleFeed:
         self.last_host: dict[str, int | None] = dict.fromkeys(SIDES)
         self.first_host: int | None = None
         self.losses = dict.fromkeys(SIDES, 0)
+        self.on_rows: Callable[[str, list[list[float]]], None] | None = None
+        """Given each chunk's decoded samples of a module on the timeline (the sinks')."""
+        self.device_config = device_config
+        """A module's FilterConfig with what its DeviceInfo states (`imu_sample`) in its
+        installation; None: the DeviceInfo changes nothing."""
+        self.names = names or {s: s for s in SIDES}
+        self._infos: dict[str, DeviceInfo | None] = dict.fromkeys(SIDES)
+        self.stated: dict[str, str | None] = dict.fromkeys(SIDES)
+        """The sample convention each module's DeviceInfo states (None: none stated)."""
+        self.conflicts: dict[str, bool] = dict.fromkeys(SIDES, False)
+        """A module stated, after its wheel had been fed, a convention its configuration
+        takes but its wheel filter does not run: flagged in health, never changed silently."""
 
     def handle(self, side: str, host_ns: int, data: bytes) -> int:
         """One chunk of one module; returns the number of its samples decoded."""
-        rows = self.ingests[side].feed_rows(data)
+        ingest = self.ingests[side]
+        rows = ingest.feed_rows(data)
+        if ingest.device_info is not self._infos[side]:  # before its samples reach the fusion
+            self._infos[side] = ingest.device_info
+            self.device_convention(side, ingest.device_info)
         self.receive(side, host_ns, rows)
         return len(rows)
+
+    def device_convention(self, side: str, info: DeviceInfo | None) -> None:
+        """A module's DeviceInfo stating its sample convention (`imu_sample`) joins its
+        installation (`installation.with_device`: a key set in `[filter]` or `[modules.SIDE]`
+        stays, with a warning). Before any of the wheel's samples is fed to the fusion (the
+        module sends it on connecting) the wheel's core is built with it; later, a convention
+        other than the one running is flagged (`conflicts`, health `wheels.SIDE`), not taken:
+        the wheel would have to align again, mid-run."""
+        stated = None if info is None else info.imu_sample
+        if stated is None:
+            return
+        self.stated[side] = stated
+        name = self.names[side]
+        wheel = self.core.wheels[side]
+        running = wheel.core.config.imu_sample
+        if self.device_config is None or info is None:
+            chosen, cfg = running, wheel.core.config
+        else:
+            cfg = self.device_config(side, info)
+            chosen = cfg.imu_sample
+        if chosen != stated:
+            log.warning("imu_sample_mismatch", module=name, side=side, device=stated,
+                        configured=chosen)
+        if chosen == running:
+            self.conflicts[side] = False
+            return
+        if self.merger.samples[side] == 0 and wheel.last_t is None:
+            self.core.configure(side, cfg)
+            self.configs[side] = cfg
+            self.conflicts[side] = False
+            log.info("imu_sample_from_device", module=name, side=side, imu_sample=chosen)
+            return
+        self.conflicts[side] = True
+        log.warning("imu_sample_late", module=name, side=side, device=stated, running=running,
+                    samples_fed=self.merger.samples[side],
+                    problem=f"module {name} ({side}) states imu_sample {stated!r} after its "
+                    f"wheel filter started with {running!r}: it keeps {running!r} (set "
+                    f"imu_sample in [modules.{side}] or restart the daemon)")
 
     def receive(self, side: str, host_ns: int, rows: list[list[float]]) -> None:
         """One chunk's decoded samples (device clock) received at ``host_ns``."""
@@ -81,7 +140,10 @@ class VehicleFeed:
         self.last_host[side] = host_ns
         merger = self.merger
         if rows:
-            merger.push(side, self.timelines[side].map_rows(host_ns, rows))
+            mapped = self.timelines[side].map_rows(host_ns, rows)
+            merger.push(side, mapped)
+            if self.on_rows is not None:
+                self.on_rows(side, mapped)
         if merger.lost[side] and merger.last_t[side] > merger.frontier:
             # back with samples the fusion can still take (a restarted module's first ones
             # map into the past until its timeline steps: waiting for it would stall the pose)
@@ -102,7 +164,10 @@ class VehicleFeed:
         rows = self.ingests[side].flush().tolist()
         last = self.last_host[side]
         if rows and last is not None:
-            self.merger.push(side, self.timelines[side].map_rows(last, rows))
+            mapped = self.timelines[side].map_rows(last, rows)
+            self.merger.push(side, mapped)
+            if self.on_rows is not None:
+                self.on_rows(side, mapped)
         self.merger.finished[side] = True
         self.merger.release()
 
@@ -139,8 +204,23 @@ class VehicleFeed:
                 "rejected_updates": core.counters["rejected_updates"],
                 "timeline_offset_s": tl.offset,
                 "timeline_steps": tl.steps,
+                "imu_sample": core.config.imu_sample,
+                "imu_sample_device": self.stated[s],
+                "imu_sample_conflict": self.conflicts[s],
             }
         return out
+
+
+def feed_kernel() -> str | None:
+    """The wheel cores' strapdown kernel in the daemon: the Python loop, unless
+    ``WHEELINSD_KERNEL`` is set (then None: its choice). The merger feeds the cores a few rows
+    at a time, where the compiled kernel (same bits, `core/kernels.py`) buys no CPU and would
+    load numba's LLVM (+61 MB RSS; 60 s of two modules: 2.30 s CPU in Python against 2.48 s
+    with it, docs/daemon.md "Two modules"). A choice of these cores only: nothing else in the
+    process (another core, `wheelinsd replay`'s whole-array runs) is changed."""
+    from wheelinsd.core import kernels
+
+    return None if os.environ.get(kernels.ENV, "").strip() else "python"
 
 
 def module_installation(config: DaemonConfig, side: str) -> Resolved:
@@ -169,20 +249,28 @@ def module_configs(config: DaemonConfig, resolved: dict[str, Resolved]) -> dict[
 
     ``[filter] initial_position_m`` is the axle centre's: each wheel centre starts a half track
     to its side across ``initial_heading_deg`` (unless its own table gives its position)."""
+    return {side: module_config(config, side, resolved[side]) for side in SIDES}
+
+
+def module_config(config: DaemonConfig, side: str, resolved: Resolved) -> FilterConfig:
+    """One module's FilterConfig (`module_configs`)."""
     track = config.vehicle.track_width_m
     assert track is not None
-    out = {}
-    for side in SIDES:
-        try:
-            cfg = resolved[side].config()
-            if "initial_position_m" not in config.modules[side].filter:
-                cfg = resolved[side].config(initial_position_m=wheel_centre(
-                    cfg.initial_position_m, cfg.initial_heading_deg, side, track))
-            out[side] = cfg
-        except ConfigError as exc:
-            where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
-            raise ConfigError(f"{where}.{exc.key}", exc.problem) from None
-    return out
+    try:
+        cfg = resolved.config()
+        if "initial_position_m" not in config.modules[side].filter:
+            cfg = resolved.config(initial_position_m=wheel_centre(
+                cfg.initial_position_m, cfg.initial_heading_deg, side, track))
+        return cfg
+    except ConfigError as exc:
+        where = f"modules.{side}" if exc.key in config.modules[side].filter else "filter"
+        raise ConfigError(f"{where}.{exc.key}", exc.problem) from None
+
+
+def device_module_config(config: DaemonConfig, resolved: dict[str, Resolved], side: str,
+                         info: DeviceInfo) -> FilterConfig:
+    """A module's FilterConfig with its DeviceInfo in its installation's base."""
+    return module_config(config, side, resolved[side].with_device(info))
 
 
 class _Sources(Source):
@@ -270,24 +358,19 @@ class VehiclePipeline(Pipeline):
     def __init__(self, config: DaemonConfig, sources: dict[str, Source] | None = None,
                  notifier: Notifier | None = None) -> None:
         from firmware_protocol import DeviceSession
-        from wheelinsd.core import kernels
 
-        # The merger feeds the cores a few rows at a time: the compiled strapdown kernel (same
-        # bits, kernels.py) buys no CPU there and would load numba's LLVM (+61 MB RSS; 60 s of
-        # two modules: 2.30 s CPU in Python against 2.48 s with it, docs/daemon.md). An
-        # explicit WHEELINSD_KERNEL stays as set.
-        os.environ.setdefault(kernels.ENV, "python")
         if sorted(config.modules) != sorted(SIDES) or config.vehicle.track_width_m is None:
             raise ConfigError("modules", "a vehicle needs [modules.left], [modules.right] and "
                               "vehicle.track_width_m")
         self.names = {s: config.modules[s].name or s for s in SIDES}
-        self._infos: dict[str, Any] = {}
         self.resolved = {s: module_installation(config, s) for s in SIDES}
         configs = module_configs(config, self.resolved)
         self.epoch_ns = time.monotonic_ns()
         self.feed = VehicleFeed(configs, config.vehicle.track_width_m, self.epoch_ns,
                                 config.publish.rate_hz, config.vehicle.module_timeout_s,
-                                self._publish_pose)
+                                self._publish_pose,
+                                functools.partial(device_module_config, config, self.resolved),
+                                self.names, kernel=feed_kernel())
         self.module_sources = sources or {
             s: open_source(config.modules[s].source, session=DeviceSession()) for s in SIDES}
         for s, src in self.module_sources.items():
@@ -299,6 +382,15 @@ class VehiclePipeline(Pipeline):
         self.schedule = self.feed.schedule
         if self.recorder is not None:
             self.recorder.devices = len(SIDES)
+        for method in ("raw", "samples"):  # a sink for one module gets neither of two links
+            device_sinks = {sink.name for sink, _ in self._to_device[method]}
+            for sink, _ in self._to[method]:
+                if sink.name not in device_sinks:
+                    log.warning("sink_without_devices", sink=sink.name, method=method,
+                                problem=f"its {method}() takes no `device`: it gets none of "
+                                "the two modules'")
+        if self._to_device["samples"]:
+            self.feed.on_rows = self._module_samples
 
     @property
     def source_uri(self) -> str:
@@ -330,12 +422,9 @@ class VehiclePipeline(Pipeline):
         if self.recorder is not None:
             self.recorder.submit(host_ns, data, SIDES.index(side))
         self._chunk_ns = host_ns
+        self._emit_raw(host_ns, data, device=side)
         try:
             n = self.feed.handle(side, host_ns, data)
-            info = self.feed.ingests[side].device_info
-            if info is not self._infos.get(side):
-                self._infos[side] = info
-                self._device_convention_of(side)
         except Exception:
             self._error()
             return
@@ -346,15 +435,9 @@ class VehiclePipeline(Pipeline):
                 self.stale = False
                 log.info("data_resumed", module=side)
 
-    def _device_convention_of(self, side: str) -> None:
-        """A module's DeviceInfo that states a sample convention other than the one its wheel
-        filter runs with is logged (the one-module daemon rebuilds its core instead; here both
-        wheels would have to align again): set `imu_sample` in [modules.SIDE] to match."""
-        info = self._infos.get(side)
-        stated = None if info is None else info.imu_sample
-        configured = self.feed.configs[side].imu_sample
-        if stated is not None and stated != configured:
-            log.warning("imu_sample_mismatch", module=side, device=stated, configured=configured)
+    def _module_samples(self, side: str, rows: list[list[float]]) -> None:
+        """A module's decoded samples (on the timeline) to the sinks, by its side."""
+        self._emit_samples(np.array(rows), device=side)
 
     def health_fields(self) -> dict[str, Any]:
         """The single daemon's health figures over both modules (counters summed, the
@@ -433,7 +516,9 @@ def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
     assert config.vehicle.track_width_m is not None
     feed = VehicleFeed(module_configs(config, resolved), config.vehicle.track_width_m,
                        timeline["epoch_ns"], config.publish.rate_hz,
-                       config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()))
+                       config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()),
+                       functools.partial(device_module_config, config, resolved),
+                       {s: config.modules[s].name or s for s in SIDES}, kernel=feed_kernel())
     for side, host_ns, data in replay_records(path):
         feed.handle(side, host_ns, data)
     for side in SIDES:
