@@ -274,6 +274,9 @@ def _vehicle_toml(tmp_path, silence: str) -> str:
     return f"""
 [vehicle]
 track_width_m = 0.4
+# the left's 8 s of silence are 1.3 host seconds at speed 6, less where a loaded machine lets
+# the source fall behind and catch up (the default 0.5 s missed it once in a loaded run)
+module_timeout_s = 0.2
 [filter]
 initial_heading_deg = -45.0
 [publish]
