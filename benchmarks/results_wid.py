@@ -35,8 +35,10 @@ HEADER = ("| trial / IMU | model | MEAN % | STD % | heading RMSE deg | final m |
 
 
 def run_wheel(data: Path, trial: str, imu: int, work: Path, truth_std_m: float,
-              truth_offset_std_m: float, truth_offset_fwd_std_m: float = 0.0) -> dict[str, dict]:
-    """Import one hub IMU of one trial and evaluate the three models."""
+              truth_offset_std_m: float, truth_offset_fwd_std_m: float = 0.0,
+              settings: list[str] | None = None) -> dict[str, dict]:
+    """Import one hub IMU of one trial and evaluate the three models (``settings``: `--set`
+    KEY=VALUE on top of the config files)."""
     cap, truth_csv = work / f"t{trial}-imu{imu}.cap", work / f"t{trial}-imu{imu}.csv"
     if not cap.exists():
         with contextlib.redirect_stdout(sys.stderr):  # its evidence lines, not table rows
@@ -50,7 +52,7 @@ def run_wheel(data: Path, trial: str, imu: int, work: Path, truth_std_m: float,
     # as `compare` does: the capture's installation (its DeviceInfo says the Xsens samples are
     # interval means) under the two config files
     table = for_capture(data, [ROOT / "configs" / "wid-xsens-dot.toml",
-                               ROOT / "configs" / f"wid-imu{imu}.toml"]).table
+                               ROOT / "configs" / f"wid-imu{imu}.toml"], settings or []).table
     keep: dict = {}
     runs = run_models(samples, truth, MODELS, table, 100.0, fit_heading_m=30.0, keep=keep,
                       heading_min_speed_mps=2.0)
@@ -201,6 +203,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="only draw the trial02 IMU3 U-turn figure of docs/filter.md")
     p.add_argument("--pairs", action="store_true",
                    help="only print where the hubs sit relative to each other (`wheel_pairs`)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a [filter] setting for every run (as compare --set)")
     p.add_argument("--start-figure", type=Path, metavar="OUT.png",
                    help="only draw the trial02 IMU3 start figure of docs/filter.md")
     args = p.parse_args(argv)
@@ -222,7 +226,7 @@ def main(argv: list[str] | None = None) -> None:
         for trial in args.trials.split(","):
             for imu in (int(i) for i in args.imus.split(",")):
                 results = run_wheel(args.data, trial, imu, work, args.truth_std,
-                                    args.truth_offset_std, args.truth_offset_fwd_std)
+                                    args.truth_offset_std, args.truth_offset_fwd_std, args.set)
                 for k, (model, m) in enumerate(results.items()):
                     print(row(f"{trial} / IMU{imu}" if k == 0 else "", model, m), flush=True)
 

@@ -10,15 +10,17 @@ import pytest
 from wheelinsd.analysis.metrics import evaluate
 from wheelinsd.core import FilterConfig
 from wheelinsd.core.dual import NA, AxleConfig, DualCore, _correct
+from wheelinsd.core.layout import N_MISALIGNED, N_STATES
 from wheelinsd.sim.two_wheels import SIDES, simulate_pair
 
 
-def _config(run, model="velocity") -> FilterConfig:
+def _config(run, model="velocity", **extra) -> FilterConfig:
     c, t = run.config, run.truth
     return FilterConfig.from_mapping({
         "model": model, "wheel_radius_m": c.radius, "lever_arm_m": list(c.lever_arm),
         "mounting_deg": list(c.mounting_deg), "initial_heading_deg": float(t.heading_deg[0]),
-        "initial_position_m": [float(t.north_m[0]), float(t.east_m[0]), float(t.down_m[0])]})
+        "initial_position_m": [float(t.north_m[0]), float(t.east_m[0]), float(t.down_m[0])],
+        **extra})
 
 
 def _dual(pair, model="velocity", samples=None) -> DualCore:
@@ -34,24 +36,38 @@ def pair():
     return simulate_pair("loops", seed=1, duration=50.0)
 
 
-def test_constraint_jacobian_matches_central_differences(pair):
+@pytest.mark.parametrize("misalignment_deg", [0.0, 0.5])
+def test_constraint_jacobian_matches_central_differences(pair, misalignment_deg):
     """H of the rigid-axle constraint against central differences of the measurement function,
-    each error-state component fed back into one core as the filter does."""
-    core = DualCore({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
+    each error-state component fed back into one core as the filter does; with the gyro
+    misalignment estimated each wheel's block is 23 + 1 wide (the misalignment moves only the
+    rates: its columns are zero)."""
+    core = DualCore({s: _config(pair.runs[s], gyro_misalignment_std_deg=misalignment_deg)
+                     for s in SIDES}, AxleConfig(pair.track_width_m))
     core.run({s: pair.runs[s].samples() for s in SIDES})
-    _, H, _ = core.measurement()
+    n = core.wheels["left"].core.ekf.n
+    assert n == (N_STATES if misalignment_deg == 0.0 else N_MISALIGNED)
+    width = NA if misalignment_deg == 0.0 else N_MISALIGNED + 1
+    z0, H, _ = core.measurement()
+    assert H.shape == (len(z0), 2 * width)
     h = 1e-6
     for i, side in enumerate(SIDES):
-        for k in (0, 1, 2, 6, 7, 8):
+        for k in (0, 1, 2, 6, 7, 8, *range(N_STATES, n)):
             z = []
             for step in (h, -h):
                 trial = copy.deepcopy(core)
-                dx = np.zeros(21)
+                dx = np.zeros(n)
                 dx[k] = step
                 _correct(trial.wheels[side].core, dx)
                 z.append(trial.measurement()[0])
             numeric = -(z[0] - z[1]) / (2 * h)  # dx is subtracted: z(x - dx) = z - H dx
-            np.testing.assert_allclose(numeric, H[:, i * NA + k], atol=1e-7)
+            np.testing.assert_allclose(numeric, H[:, i * width + k], atol=1e-7)
+
+
+def test_both_wheels_estimate_the_misalignment_or_neither(pair):
+    with pytest.raises(ValueError, match="gyro_misalignment_std_deg"):
+        DualCore({"left": _config(pair.runs["left"], gyro_misalignment_std_deg=0.5),
+                  "right": _config(pair.runs["right"])}, AxleConfig(pair.track_width_m))
 
 
 def test_the_fused_axle_centre_follows_the_truth_within_its_sigma(pair):

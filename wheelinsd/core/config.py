@@ -83,6 +83,13 @@ class FilterConfig(Table, frozen=True):
     """Gyro cross-axis sensitivity (axis misalignment), which the filter does not estimate:
     the wheel's spin leaks through it into the published yaw rate, whose variance includes it
     (ICM-20602 datasheet: +-2 %; lower it for a module calibrated for misalignment)."""
+    gyro_misalignment_std_deg: Annotated[float, ranged(Bound(
+        0.0, 10.0, "deg: from not estimated (0) to 10 deg, beyond which the axes are "
+        "mislabelled, not misaligned"))] = 0.0
+    """Prior (std per term) of the gyro's axis misalignment that couples the spin about the
+    axle into the two other axes, estimated as two random-constant error states when above 0
+    (docs/filter.md "Gyro misalignment"); 0: not estimated (21 states, as before). The ICM-20602
+    datasheet's cross-axis sensitivity +-2 % is 1.15 deg."""
     accel_scale_std_ppm: Annotated[float, ranged(Bound(
         0.0, 1e5, "ppm: up to 10 %, beyond any MEMS datasheet"))] = 5000.0
     correlation_time_s: Annotated[float, ranged(Bound(
@@ -162,7 +169,7 @@ INSTALLATION_KEYS: tuple[str, ...] = (
     # the module: sensor-noise profile and what a sample means
     "arw_deg_sqrt_h", "vrw_m_s_sqrt_h", "gyro_bias_std_deg_h", "accel_bias_std_mgal",
     "gyro_scale_std_ppm", "axle_gyro_scale_std_ppm", "accel_scale_std_ppm", "correlation_time_s",
-    "gyro_cross_axis_ppm",
+    "gyro_cross_axis_ppm", "gyro_misalignment_std_deg",
     "imu_sample",
 )
 """The FilterConfig keys that describe the installation (vehicle and module) rather than the

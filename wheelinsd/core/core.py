@@ -25,13 +25,14 @@ from wheelinsd.core import kernels
 from wheelinsd.core.alignment import Aligner, Alignment
 from wheelinsd.core.attitude import cross, mat_vec
 from wheelinsd.core.config import FilterConfig
-from wheelinsd.core.ekf import ErrorStateEKF
+from wheelinsd.core.ekf import ErrorStateEKF, interval_sums, spin_terms
 from wheelinsd.core.epocharrays import EpochArrays, epoch_arrays, epoch_arrays_compiled
 from wheelinsd.core.interval import MeanToPoint
 from wheelinsd.core.layout import (
     ATT,
     BG,
     CORRECTED_GYRO,
+    GYRO_MISALIGNMENT,
     LOG_LEN,
     LOG_POS,
     LOG_POS_VEL_TAIL,
@@ -48,9 +49,15 @@ from wheelinsd.core.layout import (
     VEL,
     VELOCITY,
 )
-from wheelinsd.core.measurements import Epoch, MeasurementModel, model_class
+from wheelinsd.core.measurements import (
+    Epoch,
+    MeasurementModel,
+    Update,
+    misalignment_columns,
+    model_class,
+)
 from wheelinsd.core.mechanization import prefers_arrays, propagate
-from wheelinsd.core.models import Wheel, vehicle_frame, wheel_speed
+from wheelinsd.core.models import Wheel, spin_axis, vehicle_frame, wheel_speed
 from wheelinsd.core.navstate import NavState
 from wheelinsd.core.pose import VehiclePose
 from wheelinsd.schema.counters import CoreCounters, zeroed
@@ -73,6 +80,8 @@ class FilterCore:
         self.wheel = Wheel.from_config(cfg)
         self._axle = self.wheel.axle
         self.ekf = ErrorStateEKF(cfg, self._axle)
+        self._spin = spin_axis(self._axle)
+        self._misaligned = self.ekf.n != N_STATES  # the gyro misalignment is estimated
         self._lever = self.wheel.lever
         self._axle_f = self.wheel.axle_f
         self._lever_f = self.wheel.lever_f
@@ -230,6 +239,12 @@ class FilterCore:
             first, last_t = block[0][SAMPLE_T], block[-1][SAMPLE_T]
             before = block[-2][SAMPLE_T] if len(block) > 1 else self._last_t
             count = len(block)
+        nav = self.nav
+        if nav is not None and self._misaligned and nav.misalignment.any():
+            if array is not None:  # the rows are kept unmixed: every later use sees them so
+                array = nav.unmix(array)
+            if block is not None:
+                block = nav.unmix(np.array(block)).tolist()
         if self._last_t is None:
             self._next_epoch = first + self.config.update_interval_s
             self._epoch_t = first
@@ -317,7 +332,8 @@ class FilterCore:
         c_bn = alignment.c_bn
         last = alignment.last
         wc = np.array(cfg.initial_position_m, dtype=float)
-        self.nav = NavState.aligned(last, alignment.gyro_bias, c_bn, wc - c_bn @ self._lever)
+        self.nav = NavState.aligned(last, alignment.gyro_bias, c_bn, wc - c_bn @ self._lever,
+                                    self._spin)
         # What the static data determined: roll/pitch from the standard error of its mean
         # specific force, the gyro bias from that of its mean rate.
         self.ekf.start(alignment.tilt_std(), alignment.gyro_bias_std())
@@ -350,18 +366,24 @@ class FilterCore:
         gyro = arrays.sensors[:, CORRECTED_GYRO]
         self._epoch_t = float(t[-1])
         self._emit(t, log, arrays)
-        self.ekf.propagate(sums, arrays.span)
+        spin_sums = None
+        if self._misaligned:
+            spin_sums = interval_sums(spin_terms(c_all, gyro, self._spin), dt,
+                                      cfg.propagation_samples)[0]
+        self.ekf.propagate(sums, arrays.span, spin_sums)
         if float(dt.max()) > cfg.max_gap_s:
             self._bridge_gaps(dt[dt > cfg.max_gap_s], speed)
         c_bn = c_all[-1]
         epoch = Epoch(t, dt, gyro, c_all, speed, sums, c_bn, vehicle_frame(c_bn, self._axle),
                       np.array(nav.velocity), np.array(nav.position), arrays.moments,
                       arrays.wheel_path)
+        model = self.model
         if self.aligner.is_static(rows, nav.sensor[SENSOR_GYRO_BIAS]):
-            update = self.standstill.measure(epoch)
+            model = self.standstill
             self.counters["standstill_updates"] += 1
-        else:
-            update = self.model.measure(epoch)
+        update = model.measure(epoch)
+        if self._misaligned:
+            update = self._with_misalignment(model, epoch, update)
         gate = self.ekf.gate
         dx = self.ekf.update(update.z, update.H, update.R, h_k=update.h_k)
         if dx is None:
@@ -386,6 +408,17 @@ class FilterCore:
             self.counters["degraded_epochs"] += 1
         self.status = (FilterStatus.FAULT if self._fault else
                        FilterStatus.DEGRADED if self._degraded else FilterStatus.NAVIGATING)
+
+    def _with_misalignment(self, model: MeasurementModel, epoch: Epoch,
+                           update: Update) -> Update:
+        """The update's H widened by the misalignment states' columns (the model's
+        `misalignment_columns`; a model without one reads the rate at the last sample)."""
+        H = np.zeros((len(update.z), self.ekf.n))
+        H[:, :N_STATES] = update.H
+        columns = getattr(model, "misalignment_columns", None)
+        H[:, GYRO_MISALIGNMENT] = (misalignment_columns(update.H, epoch.w, self._spin)
+                                   if columns is None else columns(epoch, update, self._spin))
+        return update._replace(H=H)
 
     def _hold(self, reason: str, minimum_s: float) -> None:
         """Status "degraded" for `reason` until a later update passes the gate, and at least
@@ -442,7 +475,7 @@ class FilterCore:
         total = float(np.sum(gap_dt))
         v = abs(float(speed[-1]))
         turn = v / self.config.wheel_radius_m * total
-        var = np.zeros(N_STATES)
+        var = np.zeros(self.ekf.n)
         var[POSITION] = (0.1 * v * total) ** 2
         var[VELOCITY] = 0.25
         var[ATT : ATT + 2] = min(0.002 * turn + 0.005, 0.1) ** 2

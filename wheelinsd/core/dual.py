@@ -16,7 +16,9 @@ both wheels' update epochs one **rigid-axle constraint** is applied to the stack
   the axle gyro errors in its Jacobian).
 
 The rows that compare headings also carry the headings' wobble through the gyros' cross-axis
-sensitivity (`_wobble_var`), which no core's covariance holds. The constraint is gated like
+sensitivity (`_wobble_var`), which no core's covariance holds unless the cores estimate their
+gyro misalignment (`gyro_misalignment_std_deg`; then each wheel's error state has 23 entries,
+the stacked one 2 x 23). The constraint is gated like
 every update (the vertical row on its own); the corrections are fed back into both cores. The
 published pose is the axle centre: the combination of the centres each wheel implies (its own
 centre -/+ track / 2 along its lateral axis) with the least horizontal variance under the joint
@@ -46,7 +48,8 @@ from wheelinsd.trajectory import STD_COLUMNS, Trajectory
 
 SIDES = ("left", "right")
 DEG = math.pi / 180.0
-NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k
+NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k (without the
+# misalignment states; `DualCore._na` is a core's own)
 
 
 def side_sign(side: str) -> float:
@@ -119,9 +122,15 @@ class DualCore:
         self.record = record
         self.wheels = {s: _Wheel(s, FilterCore(configs[s], record=record),
                                  side_sign(s)) for s in SIDES}
+        lengths = {w.core.ekf.n for w in self.wheels.values()}
+        if len(lengths) != 1:
+            raise ValueError("gyro_misalignment_std_deg: both wheels must estimate the gyro "
+                             "misalignment, or neither")
+        self._n = lengths.pop()  # a wheel's error state: N_STATES, or N_MISALIGNED
+        self._na = self._n + 1  # with its radius consider parameter k
         for w in self.wheels.values():
             w.core.ekf.track_cross()
-        self.cross = np.zeros((NA, NA))  # Cov([x_L, k_L], [x_R, k_R])
+        self.cross = np.zeros((self._na, self._na))  # Cov([x_L, k_L], [x_R, k_R])
         self.counters = {"constraint_updates": 0, "constraint_rejected": 0,
                          "constraint_forced": 0, "module_lost": 0, "module_rejoined": 0}
         self._rejected_in_row = 0
@@ -190,7 +199,7 @@ class DualCore:
             w.core = FilterCore(w.core.config, record=self.record)
             w.core.ekf.track_cross()
             self._rejoining.add(side)
-            self.cross = np.zeros((NA, NA))
+            self.cross = np.zeros((self._na, self._na))
             self._clone = None
         before = w.core.next_epoch_t
         w.core.run(rows)
@@ -243,12 +252,12 @@ class DualCore:
         rejoin the fusion."""
         w = self.wheels[side]
         g_o, g_n = _geometry(other.core), _geometry(w.core)
-        dx = np.zeros(N_STATES)
+        dx = np.zeros(self._n)
         dx[ATT + 2] = _wrap(g_o.heading - g_n.heading)  # a turn about down raises the heading
         _correct(w.core, dx)
         lat = np.array([-math.sin(g_o.heading), math.cos(g_o.heading), 0.0])
         wanted = g_o.centre + w.sign * self.axle.track_width_m * lat
-        dx = np.zeros(N_STATES)
+        dx = np.zeros(self._n)
         dx[POS:POS + 3] = _geometry(w.core).centre - wanted  # the position is reduced by dx
         _correct(w.core, dx)
         # The adopted position and heading errors are the other wheel's, carried through the
@@ -256,9 +265,10 @@ class DualCore:
         w.core.ekf.take_cross()
         other.core.ekf.take_cross()
         i_n, i_o = SIDES.index(side), SIDES.index(other.side)
-        Po = self._joint()[i_o * NA:(i_o + 1) * NA, i_o * NA:(i_o + 1) * NA]
+        block = slice(i_o * self._na, (i_o + 1) * self._na)
+        Po = self._joint()[block, block]
         dlat = np.array([-math.cos(g_o.heading), -math.sin(g_o.heading), 0.0])
-        J = np.zeros((4, NA))  # rows: wheel centre (3), phi_z of the adopted core
+        J = np.zeros((4, self._na))  # rows: wheel centre (3), phi_z of the adopted core
         J[:3, POS:POS + 3] = np.eye(3)
         J[:3, ATT:ATT + 3] = skew(g_o.arm) + w.sign * self.axle.track_width_m * np.outer(
             dlat, g_o.heading_row)
@@ -273,7 +283,7 @@ class DualCore:
         P[np.ix_(rows, rows)] = J @ Po @ J.T + noise
         w.core.ekf.P = P
         w.core.ekf.P_xk[rows] = 0.0
-        cross_n = np.zeros((NA, NA))  # Cov([x_n, k_n], [x_o, k_o])
+        cross_n = np.zeros((self._na, self._na))  # Cov([x_n, k_n], [x_o, k_o])
         cross_n[rows, :] = J @ Po
         self.cross = cross_n if i_n == 0 else cross_n.T
         self._clone = None
@@ -293,28 +303,28 @@ class DualCore:
         self.cross = ml @ self.cross @ mr.T
         if self._clone is not None:
             value, c, var = self._clone
-            self._clone = (value, np.concatenate([ml @ c[:NA], mr @ c[NA:]]), var)
+            self._clone = (value, np.concatenate([ml @ c[:self._na], mr @ c[self._na:]]), var)
 
     def _joint(self) -> np.ndarray:
         """The joint covariance of [x_L, k_L, x_R, k_R] (44 x 44)."""
         blocks = []
         for s in SIDES:
             ekf = self.wheels[s].core.ekf
-            a = np.empty((NA, NA))
-            a[:N_STATES, :N_STATES] = ekf.P
-            a[:N_STATES, N_STATES] = a[N_STATES, :N_STATES] = ekf.P_xk
-            a[N_STATES, N_STATES] = ekf.k_var
+            a = np.empty((self._na, self._na))
+            a[:self._n, :self._n] = ekf.P
+            a[:self._n, self._n] = a[self._n, :self._n] = ekf.P_xk
+            a[self._n, self._n] = ekf.k_var
             blocks.append(a)
         return np.block([[blocks[0], self.cross], [self.cross.T, blocks[1]]])
 
     def _store(self, joint: np.ndarray) -> None:
         for i, s in enumerate(SIDES):
             ekf = self.wheels[s].core.ekf
-            a = joint[i * NA:(i + 1) * NA, i * NA:(i + 1) * NA]
-            ekf.P = a[:N_STATES, :N_STATES].copy()
-            ekf.P_xk = a[:N_STATES, N_STATES].copy()
-            ekf.k_var = float(a[N_STATES, N_STATES])
-        self.cross = joint[:NA, NA:].copy()
+            a = joint[i * self._na:(i + 1) * self._na, i * self._na:(i + 1) * self._na]
+            ekf.P = a[:self._n, :self._n].copy()
+            ekf.P_xk = a[:self._n, self._n].copy()
+            ekf.k_var = float(a[self._n, self._n])
+        self.cross = joint[:self._na, self._na:].copy()
 
     def _odometer(self) -> tuple[float, dict[str, float]]:
         """The wheels' odometers at one common time t* (the later of the two cores' last
@@ -348,11 +358,11 @@ class DualCore:
         span = max(self.wheels[s].core.config.update_interval_s for s in SIDES)
         rate = (dist["left"] - dist["right"]) / self.axle.track_width_m / span
         heading = {}
-        row = np.zeros(2 * NA)
+        row = np.zeros(2 * self._na)
         for i, s in enumerate(SIDES):
             g = _geometry(self.wheels[s].core)
             heading[s] = g.heading - rate * (g.t - t_star)
-            row[i * NA + ATT:i * NA + ATT + 3] = 0.5 * g.heading_row
+            row[i * self._na + ATT:i * self._na + ATT + 3] = 0.5 * g.heading_row
         mean = heading["right"] + 0.5 * _wrap(heading["left"] - heading["right"])
         return _wrap(mean), row, dist
 
@@ -370,20 +380,20 @@ class DualCore:
         lat = np.array([-math.sin(psi), math.cos(psi), 0.0])
         down = np.array([0.0, 0.0, 1.0])
         z = np.array([f @ d, lat @ d - self.axle.track_width_m, d[2], dpsi])
-        H = np.zeros((4, 2 * NA))
+        H = np.zeros((4, 2 * self._na))
         for i, s in enumerate(SIDES):
             g = geo[s]
             sign = 1.0 if s == "right" else -1.0  # d = p_R - p_L
-            dp = np.zeros((3, N_STATES))  # wheel centre error: dr + (C l) x phi
+            dp = np.zeros((3, self._n))  # wheel centre error: dr + (C l) x phi
             dp[:, POS:POS + 3] = np.eye(3)
             dp[:, ATT:ATT + 3] = skew(g.arm)
-            dh = np.zeros(N_STATES)
+            dh = np.zeros(self._n)
             dh[ATT:ATT + 3] = g.heading_row
-            o = i * NA
-            H[0, o:o + N_STATES] = sign * (f @ dp) + 0.5 * (lat @ d) * dh
-            H[1, o:o + N_STATES] = sign * (lat @ dp) - 0.5 * (f @ d) * dh
-            H[2, o:o + N_STATES] = sign * (down @ dp)
-            H[3, o:o + N_STATES] = -sign * dh
+            o = i * self._na
+            H[0, o:o + self._n] = sign * (f @ dp) + 0.5 * (lat @ d) * dh
+            H[1, o:o + self._n] = sign * (lat @ dp) - 0.5 * (f @ d) * dh
+            H[2, o:o + self._n] = sign * (down @ dp)
+            H[3, o:o + self._n] = -sign * dh
         a = self.axle
         # the headings' wobble: the difference carries both wheels', the mean heading (which
         # turns the relative position into the forward and lateral rows) a quarter of that
@@ -400,8 +410,10 @@ class DualCore:
         axle, so the vehicle heading a core derives from the axle circles the true one once
         per revolution, variance c^2 at an unknown wheel angle (docs/filter.md "Two wheels":
         measured 0.02-0.11 deg rms on the simulator's 0.1 deg chips). The two wheels' phases
-        are independent."""
-        return sum((self.wheels[s].core.config.gyro_cross_axis_ppm * 1e-6) ** 2 for s in SIDES)
+        are independent. A wheel that estimates its misalignment (`gyro_misalignment_std_deg`)
+        adds none: its covariance holds the wobble (docs/filter.md "Gyro misalignment")."""
+        return sum((self.wheels[s].core.config.gyro_cross_axis_ppm * 1e-6) ** 2 for s in SIDES
+                   if self.wheels[s].core.ekf.n == N_STATES)
 
     def heading_change(self) -> tuple[float, np.ndarray, float] | None:
         """The heading change since the last fusion against the wheels' distance difference:
@@ -417,9 +429,9 @@ class DualCore:
             return None  # both at rest: the zero-rate updates hold the heading already
         track = self.axle.track_width_m
         z = _wrap(mean - value - (dist["left"] - dist["right"]) / track)
-        h = np.zeros(2 * NA + 1)
-        h[:2 * NA] = row
-        h[2 * NA] = -1.0
+        h = np.zeros(2 * self._na + 1)
+        h[:2 * self._na] = row
+        h[2 * self._na] = -1.0
         # The odometric change is computed with the configured radii and the estimated axle
         # gyro errors; the true one has r (1 + k) and the true errors: dz/dk = D / track, and
         # along the axle a gyro bias b moves D by r * axle.b * span, a scale s_i by -D axle_i^2
@@ -427,9 +439,9 @@ class DualCore:
         for i, side in enumerate(SIDES):
             core = self.wheels[side].core
             sign = 1.0 if side == "left" else -1.0
-            o = i * NA
+            o = i * self._na
             span_i = self._odometer()[0] - self._epoch_prev[side]
-            h[o + N_STATES] = sign * dist[side] / track
+            h[o + self._n] = sign * dist[side] / track
             axle = core.wheel.axle
             h[o + BG:o + BG + 3] = sign * core.config.wheel_radius_m * span_i * axle / track
             h[o + SG:o + SG + 3] = -sign * dist[side] * axle ** 2 / track
@@ -469,7 +481,7 @@ class DualCore:
                 yaw: tuple[float, np.ndarray, float] | None, force_after: bool) -> bool:
         """One gated update of the joint state (augmented by the cloned heading while there is
         one, with the heading-change row ``yaw`` if given); True if applied."""
-        n = 2 * NA
+        n = 2 * self._na
         P = self._joint()
         if self._clone is not None:
             _, c, var = self._clone
@@ -505,8 +517,8 @@ class DualCore:
             self._rejected_in_row = 0
         K = PHt @ s_inv
         if not self.axle.estimate_radius:  # the radius errors only considered, as by one wheel
-            K[N_STATES] = 0.0
-            K[NA + N_STATES] = 0.0
+            K[self._n] = 0.0
+            K[self._na + self._n] = 0.0
         dx = K @ z
         ikh = np.eye(len(P)) - K @ H
         P = ikh @ P @ ikh.T + K @ R @ K.T
@@ -516,8 +528,8 @@ class DualCore:
             self._clone = (self._clone[0], P[:n, n].copy(), float(P[n, n]))
         for i, s in enumerate(SIDES):
             core = self.wheels[s].core
-            _correct(core, dx[i * NA:i * NA + N_STATES])
-            k = float(dx[i * NA + N_STATES])
+            _correct(core, dx[i * self._na:i * self._na + self._n])
+            k = float(dx[i * self._na + self._n])
             if k and core.ekf.k_var:  # the true radius is r (1 + k); its error starts anew
                 core.set_wheel_radius(core.config.wheel_radius_m * (1.0 + k))
         self.counters["constraint_updates"] += 1
@@ -537,12 +549,12 @@ class DualCore:
             lat = np.array([-math.sin(g.heading), math.cos(g.heading), 0.0])
             dlat = np.array([-math.cos(g.heading), -math.sin(g.heading), 0.0])
             centre = g.centre - w.sign * half * lat
-            J = np.zeros((3, 2 * NA))
-            o = i * NA
+            J = np.zeros((3, 2 * self._na))
+            o = i * self._na
             J[:, o + POS:o + POS + 3] = np.eye(3)
             J[:, o + ATT:o + ATT + 3] = skew(g.arm)
             J[:, o + ATT:o + ATT + 3] -= w.sign * half * np.outer(dlat, g.heading_row)
-            jh = np.zeros(2 * NA)
+            jh = np.zeros(2 * self._na)
             jh[o + ATT:o + ATT + 3] = g.heading_row
             out[s] = (centre, J, g.heading, jh)
         return out

@@ -23,7 +23,10 @@ from wheelinsd.core.layout import (
     BA,
     BG,
     GYRO_BIAS,
+    GYRO_MISALIGNMENT,
     GYRO_SCALE,
+    MIS,
+    N_MISALIGNED,
     N_STATES,
     POS,
     SA,
@@ -131,8 +134,34 @@ def transition_matrices(sums: np.ndarray, span: np.ndarray, inv_tau: float) -> n
     return phi.reshape(nsub, N_STATES, N_STATES)
 
 
-_EYE = np.eye(N_STATES)
-_EYE_AUGMENTED = np.eye(N_STATES + 1)  # the state and the consider parameter k
+def spin_terms(c_all: np.ndarray, gyro: np.ndarray, spin_axis: int) -> np.ndarray:
+    """Per-sample (k, 6) rows C_b^n[:, j] w_a for the two axes j != a (row-major 3 x 2; a =
+    ``spin_axis``): the attitude error's sensitivity to the misalignment states
+    (`GYRO_MISALIGNMENT`), integrated over the sub-intervals by `interval_sums`. From the
+    epoch's arrays (the same bits from numpy and the compiled kernel), in numpy."""
+    off = [j for j in range(3) if j != spin_axis]
+    terms: np.ndarray = c_all[:, :, off] * gyro[:, spin_axis, None, None]
+    return terms.reshape(len(c_all), 6)
+
+
+def with_misalignment(phi: np.ndarray, sums: np.ndarray, spin_sums: np.ndarray) -> np.ndarray:
+    """The transition matrices (j, 23, 23) of the state with the misalignment (random
+    constants), from the 21-state ones ``phi`` (j, 21, 21): with Cm the sub-interval's
+    integral of C[:, j] w_a (``spin_sums`` (j, 6), `spin_terms`), A[phi, m] = -Cm (as
+    A[phi, s_g] = -C diag(w): the misalignment turns the spin w_a into the axes j), so
+    Phi[phi, m] = -Cm and, through A[v, phi] = (f^n x), Phi[v, m] = -(f^n x) Cm / 2; the
+    21 x 21 block is ``phi`` unchanged."""
+    nsub = len(phi)
+    out = np.zeros((nsub, N_MISALIGNED, N_MISALIGNED))
+    out[:, :N_STATES, :N_STATES] = phi
+    out[:, GYRO_MISALIGNMENT, GYRO_MISALIGNMENT] = np.eye(2)
+    cm = spin_sums.reshape(nsub, 3, 2)
+    fn = sums[:, TERM_CF].reshape(nsub, 3, 3).sum(axis=2)
+    out[:, ATT:ATT + 3, MIS:MIS + 2] = -cm
+    out[:, VEL:VEL + 3, MIS:MIS + 2] = -0.5 * np.cross(fn[:, :, None], cm, axis=1)
+    return out
+
+
 _TILE3 = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])  # column c of a row-major 3x3 -> c
 
 
@@ -186,6 +215,8 @@ def initial_covariance(config: FilterConfig, axle_b: np.ndarray | None = None) -
             np.full(3, config.accel_scale_std_ppm * 1e-6),
         ]
     )
+    if config.gyro_misalignment_std_deg > 0.0:  # the two misalignment states
+        sd = np.concatenate([sd, np.full(2, config.gyro_misalignment_std_deg * DEG)])
     P0 = np.diag(sd * sd)
     if axle_b is None:
         return P0
@@ -208,6 +239,8 @@ def process_noise_psd(config: FilterConfig) -> np.ndarray:
     q = [0.0] * 3 + [vrw * vrw] * 3 + [arw * arw] * 3
     for sigma in gm:
         q += [2.0 * sigma * sigma / tau] * 3
+    if config.gyro_misalignment_std_deg > 0.0:
+        q += [0.0, 0.0]  # the misalignment: random constants
     return np.array(q)
 
 
@@ -218,6 +251,10 @@ class ErrorStateEKF:
         self.config = config
         self.axle_b = axle_b
         self.P0 = initial_covariance(config, axle_b)
+        self.n = len(self.P0)
+        """The error state's length: `N_STATES`, or `N_MISALIGNED` with the misalignment."""
+        self._eye = np.eye(self.n)
+        self._eye_augmented = np.eye(self.n + 1)
         self.P = self.P0.copy()
         self.qc = process_noise_psd(config)
         self.inv_tau = 1.0 / config.correlation_time_s
@@ -227,7 +264,7 @@ class ErrorStateEKF:
         # never estimated, but its variance and its cross-covariance with the state enter every
         # update and so the published sigma, which then grows with the distance along the track.
         self.k_var = (config.wheel_radius_std_m / config.wheel_radius_m) ** 2
-        self.P_xk = np.zeros(N_STATES)
+        self.P_xk = np.zeros(self.n)
         self.cross: np.ndarray | None = None
         """With `track_cross`: the linear map (on [x, k], 22 x 22) that propagation and updates
         applied to the error state since the owner last took it (`take_cross`); a filter fused
@@ -235,20 +272,20 @@ class ErrorStateEKF:
 
     def track_cross(self) -> None:
         """Start recording the maps applied to the error state (see `cross`)."""
-        self.cross = np.eye(N_STATES + 1)
+        self.cross = np.eye(self.n + 1)
 
     def take_cross(self) -> np.ndarray:
         """The map recorded since the last call (zero after a reset), and restart recording."""
         assert self.cross is not None  # track_cross() was called
-        out, self.cross = self.cross, np.eye(N_STATES + 1)
+        out, self.cross = self.cross, np.eye(self.n + 1)
         return out
 
     def reset(self) -> None:
         """Return the covariance to its initial values (after a fault or a restart)."""
         self.P = self.P0.copy()
-        self.P_xk = np.zeros(N_STATES)
+        self.P_xk = np.zeros(self.n)
         if self.cross is not None:  # the error is drawn anew: no correlation is left
-            self.cross = np.zeros((N_STATES + 1, N_STATES + 1))
+            self.cross = np.zeros((self.n + 1, self.n + 1))
 
     def start(self, tilt_std: float, gyro_bias_std: np.ndarray) -> None:
         """Start from P0 widened by what the static alignment could not resolve: ``tilt_std``
@@ -262,7 +299,8 @@ class ErrorStateEKF:
         self.P0 = P0
         self.reset()
 
-    def propagate(self, sums: np.ndarray, span: np.ndarray) -> None:
+    def propagate(self, sums: np.ndarray, span: np.ndarray,
+                  spin_sums: np.ndarray | None = None) -> None:
         """Propagate P over consecutive sub-intervals of lengths ``span`` (j,), given the
         time integrals ``sums`` (j, 27) of [C_b^n, C_b^n diag(w), C_b^n diag(f)] over each
         (see `interval_sums`): Phi_j = I + F_j T_j + (F_j T_j)^2 / 2 with F_j the mean over the
@@ -276,28 +314,35 @@ class ErrorStateEKF:
         three for M P_0 M^T and one for the whole noise sum, instead of 2 J products and J
         diagonal additions (docs/filter.md, "Speed"); the S_j are kept transposed, so stacked
         they are the noise sum's rows without a copy. The same sum in another order: the
-        covariance moves at the 1e-16 relative level."""
+        covariance moves at the 1e-16 relative level.
+
+        With the misalignment states ``spin_sums`` (j, 6) are the sub-intervals' integrals of
+        `spin_terms` (`with_misalignment`)."""
         nsub = len(span)
         if nsub == 0:
             return
+        n = self.n
         phi = transition_matrices(sums, span, self.inv_tau)
+        if n != N_STATES:
+            assert spin_sums is not None  # the core gives them with the misalignment states
+            phi = with_misalignment(phi, sums, spin_sums)
         # the suffix products transposed, R_j = S_j^T = Phi_{j+1}^T R_{j+1}: stacked they are
         # (21 J, 21) rows without a copy, and the noise sum is R^T diag(q) R
         back = np.empty_like(phi)
-        back[-1] = _EYE
+        back[-1] = self._eye
         phi_t = phi.transpose(0, 2, 1)
         for j in range(nsub - 2, -1, -1):
             np.dot(phi_t[j + 1], back[j + 1], out=back[j])
         total = back[0].T @ phi[0]
-        side = back.reshape(nsub * N_STATES, N_STATES)
-        noise = (span[:, None] * self.qc).reshape(nsub * N_STATES, 1)
+        side = back.reshape(nsub * n, n)
+        noise = (span[:, None] * self.qc).reshape(nsub * n, 1)
         P = total @ self.P @ total.T
         P += (side * noise).T @ side
         P += P.T
         P *= 0.5
         self.P = P
         if self.cross is not None:  # the interval's transition is the chain's product
-            self.cross[:N_STATES] = total @ self.cross[:N_STATES]
+            self.cross[:n] = total @ self.cross[:n]
         if self.k_var:
             self.P_xk = total @ self.P_xk
 
@@ -305,7 +350,7 @@ class ErrorStateEKF:
         """Add to the diagonal (e.g. to bridge a data gap). P is replaced, as everywhere here,
         never changed in place: `FilterCore.pose` keeps what it reads from P until then."""
         P = self.P.copy()
-        P[np.diag_indices(N_STATES)] += variances
+        P[np.diag_indices(self.n)] += variances
         self.P = P
 
     @property
@@ -338,18 +383,18 @@ class ErrorStateEKF:
             return None
         K = PHt @ s_inv
         dx: np.ndarray = K @ z
-        ikh = np.eye(N_STATES) - K @ H
+        ikh = self._eye - K @ H
         P = ikh @ P @ ikh.T + K @ R @ K.T
         self.P = 0.5 * (P + P.T)
         if self.cross is not None:
-            self.cross[:N_STATES] = ikh @ self.cross[:N_STATES]
+            self.cross[:self.n] = ikh @ self.cross[:self.n]
         return dx
 
     def _update_considering(self, z: np.ndarray, H: np.ndarray, R: np.ndarray,
                             h_k: np.ndarray) -> np.ndarray | None:
         """`update` with the state augmented by the consider parameter k: the gain of k is zero
         (k keeps its variance), the Joseph form holds for that suboptimal gain."""
-        n = N_STATES
+        n = self.n
         Pa = np.empty((n + 1, n + 1))
         Pa[:n, :n] = self.P
         Pa[:n, n] = Pa[n, :n] = self.P_xk
@@ -363,7 +408,7 @@ class ErrorStateEKF:
             return None
         K = PHt @ s_inv
         K[n] = 0.0
-        ikh = _EYE_AUGMENTED - K @ Ha
+        ikh = self._eye_augmented - K @ Ha
         if self.cross is not None:
             self.cross = ikh @ self.cross
         Pa = ikh @ Pa @ ikh.T

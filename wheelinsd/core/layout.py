@@ -5,6 +5,11 @@ the names are offsets of each block (``POS`` ... ``SA``, for ``x[POS + i]`` and 
 and slices of the same blocks (``POSITION`` ... ``ACCEL_SCALE``, for ``x[POSITION]``).
 `ERROR_STATE` lists the blocks in order; a test checks they cover 0..20 exactly once.
 
+Optional (`gyro_misalignment_std_deg` > 0): two more states after them, the gyro's axis
+misalignment that couples the spin about the axle into the two other gyro axes
+(``MIS``/`GYRO_MISALIGNMENT`, `N_MISALIGNED` in all; docs/filter.md "Gyro misalignment"). A
+core without them keeps the 21 states and their bits.
+
 The other rows the core keeps: an IMU sample ``[t, gyro xyz, accel xyz]`` (`SAMPLE_*`), the
 mechanization's log of each sample (`LOG_*`: quaternion, position, velocity; written by
 `mechanization.propagate`), the estimated sensor errors ``[b_g, b_a, s_g, s_a]`` (`SENSOR_*`:
@@ -35,6 +40,18 @@ ERROR_STATE: tuple[tuple[str, slice], ...] = (
     ("gyro_scale", GYRO_SCALE),
     ("accel_scale", ACCEL_SCALE),
 )
+
+# -- optional: the gyro misalignment of the two axes across the spin axis (2) ---------------
+MIS = N_STATES
+GYRO_MISALIGNMENT = slice(MIS, MIS + 2)  # M[j, a] of the two axes j != a (the spin axis a), rad
+N_MISALIGNED = MIS + 2  # the error state with them
+
+
+def across(axis: int) -> list[int]:
+    """The two board axes other than the spin ``axis`` (`models.spin_axis`), in order: the
+    axes j of the misalignment states M[j, axis]."""
+    return [j for j in range(3) if j != axis]
+
 
 # -- estimated sensor errors (12): the error state's SENSOR_ERRORS, offset by BG ---------------
 SENSOR_LEN = N_STATES - BG

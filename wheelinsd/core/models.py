@@ -62,6 +62,12 @@ def wheel_speed(rate_b: np.ndarray, axle_b: np.ndarray, radius: float) -> np.nda
     return speed
 
 
+def spin_axis(axle_b: np.ndarray) -> int:
+    """The board axis closest to the axle (the one the wheel spins about): the gyro
+    misalignment states (`layout.GYRO_MISALIGNMENT`) are the other two axes' coupling to it."""
+    return int(np.argmax(np.abs(axle_b)))
+
+
 def axle_in_body(mounting_pitch: float, mounting_heading: float) -> np.ndarray:
     """The wheel frame's x (the axle) in b: the first row of C_b^w (eq. 3)."""
     ct, st = math.cos(mounting_pitch), math.sin(mounting_pitch)

@@ -5,7 +5,9 @@
 (``layout.SENSOR_*``) with the two forms of correction they give: `correction` for the scalar
 mechanization, `bias6` / `scale6` for the epoch's arrays. `correct` applies an update's
 error estimate to both (the feedback, paper Sec. II; its convention is pinned by
-tests/test_core_jacobians.py). The core holds one from the alignment on (None before).
+tests/test_core_jacobians.py), and to `misalignment` when the core estimates it (the raw rows
+are then unmixed on arrival, `unmix`, before anything else sees them).
+The core holds one from the alignment on (None before).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from wheelinsd.core.attitude import dcm_rows, mat_vec, quat_from_dcm
 from wheelinsd.core.layout import (
     ATTITUDE,
     CORRECTED_GYRO,
+    GYRO_MISALIGNMENT,
+    N_STATES,
     POS,
     SAMPLE_ACCEL,
     SAMPLE_GYRO,
@@ -50,21 +54,26 @@ Rows = tuple[tuple[float, ...], ...]
 class NavState:
     """Nominal navigation state and sensor corrections (see the module docstring)."""
 
-    def __init__(self, state: list[float], sensor: np.ndarray) -> None:
+    def __init__(self, state: list[float], sensor: np.ndarray, spin_axis: int = 0) -> None:
         self.state = state
         self.sensor = sensor
+        self.spin_axis = spin_axis
+        """The board axis the wheel spins about (`models.spin_axis`)."""
+        self.misalignment = np.zeros(2)
+        """The estimated gyro misalignment M[j, a] of the two axes j across the spin axis a
+        (rad; the states `layout.GYRO_MISALIGNMENT`); zero unless estimated."""
         self._refresh()
 
     @classmethod
     def aligned(cls, last_row: np.ndarray, gyro_bias: np.ndarray, c_bn: np.ndarray,
-                imu_position: np.ndarray) -> NavState:
+                imu_position: np.ndarray, spin_axis: int = 0) -> NavState:
         """At rest at ``last_row``'s time with attitude ``c_bn``, the IMU at ``imu_position``
         (n), the gyro bias known and every other sensor error zero."""
         sensor = np.concatenate([gyro_bias, np.zeros(SENSOR_LEN - 3)])
         state = new_state(float(last_row[SAMPLE_T]), (last_row[SAMPLE_GYRO] - gyro_bias).tolist(),
                           last_row[SAMPLE_ACCEL].tolist(), quat_from_dcm(c_bn), (0.0, 0.0, 0.0),
                           imu_position.tolist())
-        return cls(state, sensor)
+        return cls(state, sensor, spin_axis)
 
     # -- named accessors ---------------------------------------------------------------------
 
@@ -110,6 +119,20 @@ class NavState:
 
     # -- sensor corrections ------------------------------------------------------------------
 
+    def unmix(self, rows: np.ndarray, m: np.ndarray | None = None) -> np.ndarray:
+        """Raw rows (k, 7) with the gyro misalignment ``m`` (default: the estimate) taken
+        out, a copy: raw_j - m_j raw_a for the two axes j across the spin axis a. To first
+        order that is the inverse of the misalignment's (I + M) (its products with the scale
+        factors and biases are below 1e-6 of the rate); the bias and scale correction follow
+        as for any row."""
+        m = self.misalignment if m is None else m
+        out = np.array(rows, dtype=float)
+        a = self.spin_axis
+        spin = out[:, SAMPLE_GYRO.start + a].copy()
+        for m_j, j in zip(m.tolist(), (j for j in range(3) if j != a), strict=True):
+            out[:, SAMPLE_GYRO.start + j] -= m_j * spin
+        return out
+
     def corrected(self, rows: np.ndarray) -> np.ndarray:
         """Corrected [gyro, accel] (k, 6) of raw rows (k, 7): (raw - b) / (1 + s)."""
         out: np.ndarray = (rows[:, SAMPLE_IMU] - self.bias6) / self.scale6
@@ -135,9 +158,10 @@ class NavState:
     # -- feedback ----------------------------------------------------------------------------
 
     def correct(self, dx: np.ndarray, rows: np.ndarray) -> None:
-        """Apply an estimated error state ``dx`` (21) to the nominal state and the sensor
-        corrections; ``rows`` are the epoch's raw rows (the last two give the corrected
-        rates the mechanization continues from)."""
+        """Apply an estimated error state ``dx`` (21, or 23 with the misalignment) to the
+        nominal state and the sensor corrections; ``rows`` are the epoch's raw rows (unmixed
+        with the misalignment before this update: the last two give the corrected rates the
+        mechanization continues from, unmixed by the change)."""
         s = self.state
         d = dx.tolist()  # Python floats: numpy scalars in the state would slow the loop 3x
         for i in range(3):
@@ -160,6 +184,10 @@ class NavState:
         self.sensor = self.sensor + dx[SENSOR_ERRORS]
         self._refresh()
         bgx, bgy, bgz, kgx, kgy, kgz, bax, bay, baz, kax, kay, kaz = self.correction
+        if len(dx) > N_STATES:
+            change = np.asarray(dx[GYRO_MISALIGNMENT], dtype=float)
+            self.misalignment = self.misalignment + change
+            rows = self.unmix(rows[-2:], change)
         last = rows[-2:].tolist()
         gx, gy, gz, ax, ay, az = last[-1][SAMPLE_IMU]
         s[STATE_W : STATE_W + 3] = [(gx - bgx) * kgx, (gy - bgy) * kgy, (gz - bgz) * kgz]

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple, Protocol, overload
 
 import numpy as np
 
+from wheelinsd.core.layout import BG, across
 from wheelinsd.errors import ConfigError
 from wheelinsd.plugins import load_target
 
@@ -109,6 +110,14 @@ class MeasurementModel(Protocol):
         """The configured wheel changed (`FilterCore.set_wheel_radius`)."""
 
 
+def misalignment_columns(H: np.ndarray, w: np.ndarray, spin: int) -> np.ndarray:
+    """dz/dm of the two gyro misalignment states (`layout.GYRO_MISALIGNMENT`) of a model that
+    reads the rate ``w`` at one instant: the misalignment adds m_j w_a to axis j (a = ``spin``)
+    as a bias adds b_j, so its columns are the gyro-bias columns of those axes times w_a."""
+    cols: np.ndarray = H[:, [BG + j for j in across(spin)]] * w[spin]
+    return cols
+
+
 class ModelBase:
     """No-op `start` and `settle` for models that see one instant only."""
 
@@ -133,6 +142,12 @@ class ModelBase:
     def use_wheel(self, config: FilterConfig, wheel: Wheel) -> None:
         self.config = config
         self.wheel = wheel
+
+    def misalignment_columns(self, epoch: Epoch, update: Update, spin: int) -> np.ndarray:
+        """The columns of the gyro misalignment states for this epoch's ``update`` (asked
+        only when they are estimated): the rate at the epoch's last sample
+        (`misalignment_columns`)."""
+        return misalignment_columns(update.H, epoch.w, spin)
 
 
 _REGISTERED: dict[str, type[MeasurementModel]] = {}

@@ -28,6 +28,7 @@ from wheelinsd.core.layout import (
     TERM_CF,
     TERM_CW,
     VELOCITY,
+    across,
 )
 from wheelinsd.core.measurements import Epoch, ModelBase, Update
 from wheelinsd.core.models import Model, Wheel
@@ -100,6 +101,7 @@ class DisplacementModel(ModelBase):
         self._prev_wc = np.array(config.initial_position_m, dtype=float)
         self._prev_cl = np.zeros(3)
         self._prev_sx = np.zeros(3)
+        self._means: tuple[float, np.ndarray, np.ndarray] = (0.0, np.zeros((11, 4)), np.zeros(3))
 
     def start(self, wheel_centre: np.ndarray, lever_n: np.ndarray) -> None:
         self._prev_wc = wheel_centre
@@ -146,4 +148,21 @@ class DisplacementModel(ModelBase):
             c_lxw, fwd_axle, fwd_axle_w, epoch.c_nv, wh.radius, wh.std,
             c_w_mean=mean[TERM_CW].reshape(3, 3),
         )
+        self._means = (span, means, f_n_mean)
         return Update(z, H, R, delta_wheel)  # dz/dk: the wheel displacement of the interval
+
+    def misalignment_columns(self, epoch: Epoch, update: Update, spin: int) -> np.ndarray:
+        """The gyro-bias columns of the axes j across the spin axis a with every interval mean
+        weighted by the spin rate w_a (the misalignment adds m_j w_a to axis j): mean C (l x)
+        -> mean C w_a (l x), mean x_v axle_j -> mean x_v w_a axle_j, mean C -> mean C w_a;
+        from the moments of the last `measure` (this epoch's)."""
+        span, means, f_n_mean = self._means
+        wh = self.wheel
+        c_wa = means[:9, spin].reshape(3, 3)  # mean C[r, m] w_a
+        fwd_wa = np.zeros(3)
+        fwd_wa[:2] = means[9:, spin]
+        cols = across(spin)
+        out: np.ndarray = -span * (c_wa @ wh.lever_skew)[:, cols]
+        out += span * wh.radius * np.outer(fwd_wa, wh.axle[cols])
+        out += (-span**3 / 6.0 * skew(f_n_mean)) @ c_wa[:, cols]
+        return out

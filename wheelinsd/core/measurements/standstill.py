@@ -10,7 +10,7 @@ import numpy as np
 from wheelinsd.core.alignment import batch_mean_std
 from wheelinsd.core.attitude import cross, skew
 from wheelinsd.core.layout import ATTITUDE, GYRO_BIAS, GYRO_SCALE, N_STATES, VELOCITY
-from wheelinsd.core.measurements import Epoch, ModelBase, Update
+from wheelinsd.core.measurements import Epoch, ModelBase, Update, misalignment_columns
 from wheelinsd.core.models import Model
 from wheelinsd.units import DEG
 
@@ -57,3 +57,7 @@ class StandstillUpdate(ModelBase):
         z, H, R = standstill_model(v_wc, gyro.mean(axis=0), c_bn, wh.lever, cfg.zupt_std_mps,
                                    zaru)
         return Update(z, H, R, None)  # at rest the radius does not enter
+
+    def misalignment_columns(self, epoch: Epoch, update: Update, spin: int) -> np.ndarray:
+        """The rows use the window's mean rate (as for the scale factors)."""
+        return misalignment_columns(update.H, epoch.gyro.mean(axis=0), spin)
