@@ -1,7 +1,7 @@
 """The two-wheel tables of docs/results.md: the fused axle centre beside each wheel alone.
 
 ``python -m benchmarks.results_dual [--data ../shared/data/wid] [--sim-only | --wid-only]
-[--set KEY=VALUE]``
+[--set KEY=VALUE] [--calibrated-mounting]``
 
 - WID trials 02 and 04, rear pair IMU4 (left) + IMU2 (right): `wheelinsd import wid TRIAL --imu
   IMU4,IMU2 --track-width 1.49 --config configs/wid-xsens-dot.toml --module-config
@@ -13,7 +13,10 @@
   --truth-offset-std 1.0 --truth-offset-fwd-std 1.3 --json``.
 - Simulator: `sim.two_wheels.simulate_pair(SCENARIO, seed)` (the scenarios' default pair:
   different radii, lever arms, mountings and chips), written as a capture and compared the same
-  way with the initial state from the truth (its first moving stretch).
+  way with the initial state from the truth (its first moving stretch). With
+  ``--calibrated-mounting`` each simulated wheel's `mounting_deg` is what `wheelinsd calibrate
+  mounting` finds in its own samples (`analysis.calibration.mounting_angles`: the gyro's mean
+  rotation axis, as the WID configs are made) instead of the simulator's true geometry.
 
 One Markdown row per run: drift MEAN %, heading RMSE, final error, 3-sigma coverage for the
 fused run and each wheel alone, and the constraint's rejected / forced updates.
@@ -27,6 +30,7 @@ import io
 import tempfile
 from pathlib import Path
 
+from wheelinsd.analysis.calibration import mounting_angles
 from wheelinsd.cli import main as cli
 from wheelinsd.commands._pair import compare_models, module_tables
 from wheelinsd.commands.compare import run_filter
@@ -55,10 +59,13 @@ def _row(name: str, model: str, r: dict, names: dict[str, str]) -> str:
 
 def _compare(cap: Path, truth_csv: Path, configs: list[str], segment: float, models: list[str],
              fit: float | None, settings: list[str] | None = None,
+             mounting: dict[str, list[float]] | None = None,
              **judge: float) -> tuple[dict, dict[str, str]]:
     multi = load_modules(cap)
     with contextlib.redirect_stderr(io.StringIO()):
         tables = module_tables(multi, configs, settings or [])
+        for side, angles in (mounting or {}).items():
+            tables[side]["mounting_deg"] = angles
         results = compare_models(multi, read_csv(truth_csv), models, tables, segment, run_filter,
                                  fit_heading_m=fit, **judge)
     return results, {m.side: m.name for m in multi.modules}
@@ -90,7 +97,8 @@ def wid(data: Path, work: Path, models: list[str], settings: list[str] | None = 
     return rows
 
 
-def sim(work: Path, seeds: list[int], settings: list[str] | None = None) -> list[str]:
+def sim(work: Path, seeds: list[int], settings: list[str] | None = None,
+        calibrated_mounting: bool = False) -> list[str]:
     rows = []
     for scenario, segment in SIM:
         for seed in seeds:
@@ -98,7 +106,12 @@ def sim(work: Path, seeds: list[int], settings: list[str] | None = None) -> list
             cap, truth = work / f"{scenario}-{seed}.wcap", work / f"{scenario}-{seed}.csv"
             write_pair_capture(pair, cap)
             write_csv(truth, pair.truth)
-            results, names = _compare(cap, truth, [], segment, ["velocity"], None, settings)
+            mounting = None
+            if calibrated_mounting:
+                found = {s: mounting_angles(r.samples()) for s, r in pair.runs.items()}
+                mounting = {s: [m.pitch_deg, m.heading_deg] for s, m in found.items()}
+            results, names = _compare(cap, truth, [], segment, ["velocity"], None, settings,
+                                      mounting)
             rows += [_row(f"sim {scenario} seed {seed}", m, r, names)
                      for m, r in results.items()]
     return rows
@@ -112,6 +125,9 @@ def main() -> None:
     p.add_argument("--wid-only", action="store_true")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a [filter] setting for both wheels of every run (as compare --set)")
+    p.add_argument("--calibrated-mounting", action="store_true",
+                   help="simulator: each wheel's mounting from its own samples (as `wheelinsd "
+                   "calibrate mounting`), not the simulator's true geometry")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         print(HEADER)
@@ -120,7 +136,8 @@ def main() -> None:
             for row in wid(Path(args.data), Path(tmp), MODELS, args.set):
                 print(row, flush=True)
         if not args.wid_only:
-            for row in sim(Path(tmp), [int(s) for s in args.seeds.split(",")], args.set):
+            for row in sim(Path(tmp), [int(s) for s in args.seeds.split(",")], args.set,
+                           args.calibrated_mounting):
                 print(row, flush=True)
 
 

@@ -11,7 +11,6 @@ the true state is the estimate plus the error dm, as for the biases (the convent
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -330,21 +329,41 @@ def test_the_feedback_unmixes_the_rows_and_the_latest_rates():
     np.testing.assert_allclose(row[1:4], (10.0, 1.0 - 0.1, 2.0 + 0.2), atol=1e-12)
 
 
-def test_the_estimate_moves_towards_the_chips_misalignment_on_a_simulated_drive():
-    """The simulated chip's own misalignment (0.1 deg per term): with the prior at that
-    figure, the estimate after 120 s of loops is within 3 sigma of the truth, and both
-    sigmas have fallen below the prior."""
-    run = sim.simulate("loops", seed=2, duration=120.0, grade="icm20602")
-    rows = np.column_stack([run.t_s, run.gyro[0], run.accel[0]])
-    cfg = FilterConfig(wheel_radius_m=run.config.radius, lever_arm_m=run.config.lever_arm,
-                       initial_heading_deg=float(run.truth.heading_deg[0]),
-                       gyro_misalignment_std_deg=0.1)
-    core = FilterCore(cfg)
-    core.run(rows)
-    m = run.chip_errors[0].gyro_matrix
-    a = core._spin
-    truth = np.array([m[j, a] for j in across(a)])
-    sd = np.sqrt(np.diag(core.ekf.P)[GYRO_MISALIGNMENT])
-    assert np.all(np.abs(core.nav.misalignment - truth) < 3.0 * sd)
-    assert np.all(sd < 0.1 * DEG)
-    assert math.isfinite(float(core.nav.misalignment.sum()))
+def _truth(run, core: FilterCore) -> np.ndarray:
+    """The chip's own misalignment M[j, a] in board axes (the terms the states estimate)."""
+    rot = run.layout[0][1]
+    m = rot @ run.chip_errors[0].gyro_matrix @ rot.T
+    return np.array([m[j, core._spin] for j in across(core._spin)])
+
+
+def test_two_wheels_observe_each_wheels_misalignment_and_one_wheel_barely():
+    """The simulated chips' own misalignment (0.1 deg per term), prior 0.1 deg: on one axle
+    (50 s of loops) both wheels' estimates come within 3 sigma of their chip's, sigma below
+    0.04 deg (measured 0.027-0.033; errors up to 0.025 deg); one wheel alone leaves sigma
+    above 0.08 deg (its NHC sees mm/s of the wobble; docs/filter.md "Gyro misalignment")."""
+    from wheelinsd.core.dual import AxleConfig, DualCore
+    from wheelinsd.sim.two_wheels import SIDES, simulate_pair
+
+    pair = simulate_pair("loops", seed=2, duration=50.0)
+    configs = {}
+    for side in SIDES:
+        c, t = pair.runs[side].config, pair.runs[side].truth
+        configs[side] = FilterConfig.from_mapping({
+            "wheel_radius_m": c.radius, "lever_arm_m": list(c.lever_arm),
+            "mounting_deg": list(c.mounting_deg), "initial_heading_deg": float(t.heading_deg[0]),
+            "initial_position_m": [float(t.north_m[0]), float(t.east_m[0]),
+                                   float(t.down_m[0])],
+            "gyro_misalignment_std_deg": 0.1})
+    dual = DualCore(configs, AxleConfig(pair.track_width_m))
+    dual.run({s: pair.runs[s].samples() for s in SIDES})
+    for side in SIDES:
+        core = dual.wheels[side].core
+        sd = np.sqrt(np.diag(core.ekf.P)[GYRO_MISALIGNMENT])
+        truth = _truth(pair.runs[side], core)
+        assert np.all(np.abs(core.nav.misalignment - truth) < 3.0 * sd), side
+        assert np.all(sd < 0.04 * DEG), side
+    alone = FilterCore(configs["left"])
+    alone.run(pair.runs["left"].samples())
+    sd = np.sqrt(np.diag(alone.ekf.P)[GYRO_MISALIGNMENT])
+    assert np.all(sd > 0.08 * DEG)
+    assert np.all(np.abs(alone.nav.misalignment - _truth(pair.runs["left"], alone)) < 3.0 * sd)
