@@ -1,7 +1,7 @@
 """The two-wheel tables of docs/results.md: the fused axle centre beside each wheel alone.
 
 ``python -m benchmarks.results_dual [--data ../shared/data/wid] [--sim-only | --wid-only]
-[--set KEY=VALUE] [--calibrated-mounting]``
+[--set KEY=VALUE] [--calibrated-mounting] [--misalignment-estimates]``
 
 - WID trials 02 and 04, rear pair IMU4 (left) + IMU2 (right): `wheelinsd import wid TRIAL --imu
   IMU4,IMU2 --track-width 1.49 --config configs/wid-xsens-dot.toml --module-config
@@ -17,6 +17,10 @@
   ``--calibrated-mounting`` each simulated wheel's `mounting_deg` is what `wheelinsd calibrate
   mounting` finds in its own samples (`analysis.calibration.mounting_angles`: the gyro's mean
   rotation axis, as the WID configs are made) instead of the simulator's true geometry.
+
+``--misalignment-estimates`` (with ``--set gyro_misalignment_std_deg=X``): only each WID wheel's
+estimated gyro misalignment and its sigma at the end of the fused run (from the configured
+start, not compare's fitted heading), per trial.
 
 One Markdown row per run: drift MEAN %, heading RMSE, final error, 3-sigma coverage for the
 fused run and each wheel alone, and the constraint's rejected / forced updates.
@@ -97,6 +101,36 @@ def wid(data: Path, work: Path, models: list[str], settings: list[str] | None = 
     return rows
 
 
+def misalignment_estimates(data: Path, work: Path, settings: list[str]) -> list[str]:
+    """Each rear wheel's estimated misalignment (deg) and sigma after the fused run."""
+    from wheelinsd.commands._pair import samples_by_side
+    from wheelinsd.core import FilterConfig
+    from wheelinsd.core.dual import SIDES, AxleConfig, DualCore
+    from wheelinsd.core.layout import GYRO_MISALIGNMENT, N_STATES
+    from wheelinsd.units import DEG
+
+    lines = []
+    for trial in ("02", "04"):
+        cap, _ = import_rear_pair(data, work, trial)
+        multi = load_modules(cap)
+        with contextlib.redirect_stderr(io.StringIO()):
+            tables = module_tables(multi, [DOT], settings)
+        core = DualCore({s: FilterConfig.from_mapping(tables[s]) for s in SIDES},
+                        AxleConfig(multi.track_width_m))
+        core.run(samples_by_side(multi))
+        core.finish()
+        names = {m.side: m.name for m in multi.modules}
+        for s in SIDES:
+            c = core.wheels[s].core
+            if c.nav is None or c.ekf.n == N_STATES:  # not navigating, or not estimated
+                continue
+            sd = c.ekf.P.diagonal()[GYRO_MISALIGNMENT] ** 0.5 / DEG
+            m = c.nav.misalignment / DEG
+            lines.append(f"trial{trial} {s} {names[s]}: m = {m[0]:+.3f} {m[1]:+.3f} deg, "
+                         f"sigma {sd[0]:.3f} {sd[1]:.3f} deg")
+    return lines
+
+
 def sim(work: Path, seeds: list[int], settings: list[str] | None = None,
         calibrated_mounting: bool = False) -> list[str]:
     rows = []
@@ -125,11 +159,17 @@ def main() -> None:
     p.add_argument("--wid-only", action="store_true")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a [filter] setting for both wheels of every run (as compare --set)")
+    p.add_argument("--misalignment-estimates", action="store_true",
+                   help="only print each WID wheel's estimated gyro misalignment (with --set "
+                   "gyro_misalignment_std_deg=X)")
     p.add_argument("--calibrated-mounting", action="store_true",
                    help="simulator: each wheel's mounting from its own samples (as `wheelinsd "
                    "calibrate mounting`), not the simulator's true geometry")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
+        if args.misalignment_estimates:
+            print("\n".join(misalignment_estimates(Path(args.data), Path(tmp), args.set)))
+            return
         print(HEADER)
         print("|" + "---|" * 9)
         if not args.sim_only:
