@@ -62,9 +62,11 @@ def test_icm20602_drift_below_one_percent_and_std_consistent(loops_icm, model):
     assert np.mean(err <= 3.0 * sigma) >= 0.95
 
 
-def test_step_and_run_give_identical_bits():
+@pytest.mark.parametrize("misalignment_deg", [0.0, 0.1])
+def test_step_and_run_give_identical_bits(misalignment_deg):
     samples, truth = _samples("stop-and-go", "icm20602", duration=30.0)
-    cfg = FilterConfig(model="displacement", initial_heading_deg=float(truth.heading_deg[0]))
+    cfg = FilterConfig(model="displacement", initial_heading_deg=float(truth.heading_deg[0]),
+                       gyro_misalignment_std_deg=misalignment_deg)
     a, b = FilterCore(cfg, record=True), FilterCore(cfg, record=True)
     a.run(samples[:1234])
     a.run(samples[1234:])
@@ -73,6 +75,9 @@ def test_step_and_run_give_identical_bits():
     assert a.pose() == b.pose()
     assert np.array_equal(a.trajectory().as_array(), b.trajectory().as_array(), equal_nan=True)
     assert np.array_equal(a.ekf.P, b.ekf.P)
+    assert np.array_equal(a.nav.misalignment, b.nav.misalignment)
+    assert (a.ekf.n > 21) == (misalignment_deg > 0) and (
+        misalignment_deg == 0 or np.any(a.nav.misalignment != 0))
 
 
 def test_config_errors_name_the_key():

@@ -33,20 +33,23 @@ def _capture(duration: float = 40.0, seed: int = 2) -> tuple[np.ndarray, float]:
 
 
 def _replay(samples: np.ndarray, heading: float, model: str, mode: str,
-            monkeypatch: pytest.MonkeyPatch) -> FilterCore:
+            monkeypatch: pytest.MonkeyPatch, misalignment_deg: float = 0.0) -> FilterCore:
     monkeypatch.setenv(kernels.ENV, mode)
-    core = FilterCore(FilterConfig(model=model, initial_heading_deg=heading), record=True)
+    core = FilterCore(FilterConfig(model=model, initial_heading_deg=heading,
+                                   gyro_misalignment_std_deg=misalignment_deg), record=True)
     core.run(samples[:3001])
     core.run(samples[3001:])
     return core
 
 
 @needs_numba
-@pytest.mark.parametrize("model", ["velocity", "displacement", "contact"])
-def test_the_kernel_and_the_python_loop_give_the_same_trajectory(model, monkeypatch):
+@pytest.mark.parametrize(("model", "misalignment_deg"), [
+    ("velocity", 0.0), ("displacement", 0.0), ("contact", 0.0), ("displacement", 0.1)])
+def test_the_kernel_and_the_python_loop_give_the_same_trajectory(model, misalignment_deg,
+                                                                  monkeypatch):
     samples, heading = _capture()
-    fast = _replay(samples, heading, model, "numba", monkeypatch)
-    slow = _replay(samples, heading, model, "python", monkeypatch)
+    fast = _replay(samples, heading, model, "numba", monkeypatch, misalignment_deg)
+    slow = _replay(samples, heading, model, "python", monkeypatch, misalignment_deg)
     a, b = fast.trajectory().as_array(), slow.trajectory().as_array()
     assert a.shape == b.shape and len(a) == len(samples)
     assert fast.counters == slow.counters and fast.counters["gaps"] >= 1
