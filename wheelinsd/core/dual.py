@@ -48,8 +48,8 @@ from wheelinsd.trajectory import STD_COLUMNS, Trajectory
 
 SIDES = ("left", "right")
 DEG = math.pi / 180.0
-NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k (without the
-# misalignment states; `DualCore._na` is a core's own)
+NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k; the joint
+# sizes below (44, 45) are for it: with the misalignment states a wheel has `DualCore._na` = 24
 
 
 def side_sign(side: str) -> float:
@@ -306,7 +306,8 @@ class DualCore:
             self._clone = (value, np.concatenate([ml @ c[:self._na], mr @ c[self._na:]]), var)
 
     def _joint(self) -> np.ndarray:
-        """The joint covariance of [x_L, k_L, x_R, k_R] (44 x 44)."""
+        """The joint covariance of [x_L, k_L, x_R, k_R] (44 x 44; 48 x 48 with the
+        misalignment states)."""
         blocks = []
         for s in SIDES:
             ekf = self.wheels[s].core.ekf

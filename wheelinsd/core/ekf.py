@@ -1,5 +1,7 @@
 """The 21-state error-state EKF (paper eq. 5-9): covariance, propagation, gated update, health.
 
+Optionally 23 states: the gyro misalignment across the spin axis (`with_misalignment`).
+
 Error state x = [dr^n, dv^n, phi, b_g, b_a, s_g, s_a] (eq. 5) with the phi-angle model
 (eq. 6-8) and first-order Gauss-Markov sensor errors (eq. 9). The covariance is propagated at a
 lower rate than the mechanization: at each update epoch the logged per-sample attitude, rate and
@@ -34,6 +36,7 @@ from wheelinsd.core.layout import (
     TERM_CF,
     TERM_LEN,
     VEL,
+    across,
 )
 from wheelinsd.units import DEG
 
@@ -139,8 +142,7 @@ def spin_terms(c_all: np.ndarray, gyro: np.ndarray, spin_axis: int) -> np.ndarra
     ``spin_axis``): the attitude error's sensitivity to the misalignment states
     (`GYRO_MISALIGNMENT`), integrated over the sub-intervals by `interval_sums`. From the
     epoch's arrays (the same bits from numpy and the compiled kernel), in numpy."""
-    off = [j for j in range(3) if j != spin_axis]
-    terms: np.ndarray = c_all[:, :, off] * gyro[:, spin_axis, None, None]
+    terms: np.ndarray = c_all[:, :, across(spin_axis)] * gyro[:, spin_axis, None, None]
     return terms.reshape(len(c_all), 6)
 
 
@@ -266,7 +268,8 @@ class ErrorStateEKF:
         self.k_var = (config.wheel_radius_std_m / config.wheel_radius_m) ** 2
         self.P_xk = np.zeros(self.n)
         self.cross: np.ndarray | None = None
-        """With `track_cross`: the linear map (on [x, k], 22 x 22) that propagation and updates
+        """With `track_cross`: the linear map (on [x, k], 22 x 22, or 24 x 24 with the
+        misalignment states) that propagation and updates
         applied to the error state since the owner last took it (`take_cross`); a filter fused
         with another (`core.dual`) carries their cross-covariance with it."""
 

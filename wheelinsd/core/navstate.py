@@ -36,6 +36,7 @@ from wheelinsd.core.layout import (
     SENSOR_LEN,
     SENSOR_SCALES,
     VEL,
+    across,
 )
 from wheelinsd.core.mechanization import (
     STATE_Q,
@@ -129,7 +130,7 @@ class NavState:
         out = np.array(rows, dtype=float)
         a = self.spin_axis
         spin = out[:, SAMPLE_GYRO.start + a].copy()
-        for m_j, j in zip(m.tolist(), (j for j in range(3) if j != a), strict=True):
+        for m_j, j in zip(m.tolist(), across(a), strict=True):
             out[:, SAMPLE_GYRO.start + j] -= m_j * spin
         return out
 
