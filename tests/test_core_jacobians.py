@@ -211,9 +211,10 @@ def h_velocity(x: Nominal, full_frame: bool = False):
     return h
 
 
-def registered(name: str, x: Nominal, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """z and H of the model registered as ``name`` at the nominal state: an epoch of ``k``
-    equal samples (the instantaneous models read its end)."""
+def nominal_model(name: str, x: Nominal, k: int = 1
+                  ) -> tuple[measurements.MeasurementModel, measurements.Epoch]:
+    """The model registered as ``name`` for the nominal state's wheel, and an epoch of ``k``
+    equal samples at the nominal state (the instantaneous models read its end)."""
     wheel = models.Wheel.make(x.axle, x.lever, x.radius, np.full(3, 0.05))
     config = FilterConfig(wheel_radius_m=x.radius, zupt_std_mps=0.005)
     gyro = np.tile(x.w, (k, 1))
@@ -222,7 +223,13 @@ def registered(name: str, x: Nominal, k: int = 1) -> tuple[np.ndarray, np.ndarra
         c_all=np.tile(x.c_bn, (k, 1, 1)), speed=models.wheel_speed(gyro, x.axle, x.radius),
         sums=np.zeros((1, TERM_LEN)), c_bn=x.c_bn,
         c_nv=models.vehicle_frame(x.c_bn, x.axle), v_n=x.v, r_n=x.r)
-    update = measurements.model_class(name)(config, wheel).measure(epoch)
+    return measurements.model_class(name)(config, wheel), epoch
+
+
+def registered(name: str, x: Nominal, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """z and H of the model registered as ``name`` at the nominal state (`nominal_model`)."""
+    model, epoch = nominal_model(name, x, k)
+    update = model.measure(epoch)
     return update.z, update.H
 
 

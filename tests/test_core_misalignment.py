@@ -25,11 +25,12 @@ from test_core_jacobians import (
     h_contact,
     h_standstill,
     h_velocity,
+    nominal_model,
     wheel_states,
 )
 
 from wheelinsd import sim
-from wheelinsd.core import FilterConfig, FilterCore, measurements, models
+from wheelinsd.core import FilterConfig, FilterCore, models
 from wheelinsd.core.ekf import (
     interval_sums,
     spin_terms,
@@ -66,15 +67,9 @@ def unmixed(raw: np.ndarray, dm: np.ndarray, spin: int) -> np.ndarray:
 # -- measurement columns of the instant models -------------------------------------------------
 
 def code_columns(name: str, x: Nominal) -> np.ndarray:
-    """The registered model's misalignment columns at the nominal state (one-sample epoch)."""
-    wheel = models.Wheel.make(x.axle, x.lever, x.radius, np.full(3, 0.05))
-    config = FilterConfig(wheel_radius_m=x.radius, zupt_std_mps=0.005)
-    gyro = x.w[None, :]
-    epoch = measurements.Epoch(
-        t=np.zeros(1), dt=np.full(1, 0.5), gyro=gyro, c_all=x.c_bn[None], speed=
-        models.wheel_speed(gyro, x.axle, x.radius), sums=np.zeros((1, TERM_LEN)), c_bn=x.c_bn,
-        c_nv=models.vehicle_frame(x.c_bn, x.axle), v_n=x.v, r_n=x.r)
-    model = measurements.model_class(name)(config, wheel)
+    """The registered model's misalignment columns at the nominal state (an epoch of one
+    sample; ten for the standstill update, whose zero-rate rows need batch means)."""
+    model, epoch = nominal_model(name, x, 10 if name == "standstill" else 1)
     update = model.measure(epoch)
     return np.asarray(model.misalignment_columns(epoch, update, models.spin_axis(x.axle)))
 
