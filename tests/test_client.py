@@ -218,3 +218,17 @@ def test_bind_conflict_is_a_user_error():
             first.close()
 
     asyncio.run(main())
+
+
+def test_the_client_imports_neither_numpy_nor_the_filter():
+    """What README promises a consumer: `wheelinsd.client` needs the standard library, msgpack
+    and msgspec (the stream schema), not numpy, structlog or the filter core."""
+    import subprocess
+    import sys
+
+    code = ("import sys, wheelinsd.client; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('numpy', 'structlog', 'pymap3d') or m.startswith('wheelinsd.core')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=60)
+    assert out.stdout.strip() == "[]", out.stdout
