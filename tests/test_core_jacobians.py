@@ -482,18 +482,27 @@ def _exact_displacement_jacobian(ep: Interval, config: FilterConfig):
     the error at the interval's start (finite differences over the re-run mechanization)
     times the inverse of the interval's transition of the error state (also by differences):
     no assumption that the errors stay constant over the interval."""
-    zero = np.zeros(N_STATES)
-    z0, end0 = _interval_outcome(ep, config, zero)
-    d_start = np.zeros((3, N_STATES))
-    phi = np.zeros((N_STATES, N_STATES))
-    for i in range(N_STATES):
+    z0, d_start, phi = interval_differences(_interval_outcome, ep, config, N_STATES)
+    return z0, -d_start @ np.linalg.inv(phi)
+
+
+def interval_differences(outcome, ep: Interval, config: FilterConfig, n: int
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """By central differences over ``outcome(ep, config, dx)`` (the innovation and the end
+    state with an error ``dx`` (n,) at the interval's start): the innovation, its derivative
+    (3, n) by the start error and the 21 error states' at the end (21, n)."""
+    zero = np.zeros(n)
+    z0, end0 = outcome(ep, config, zero)
+    d_start = np.zeros((3, n))
+    phi = np.zeros((N_STATES, n))
+    for i in range(n):
         e = zero.copy()
         e[i] = EPS
-        zp, endp = _interval_outcome(ep, config, e)
-        zm, endm = _interval_outcome(ep, config, -e)
+        zp, endp = outcome(ep, config, e)
+        zm, endm = outcome(ep, config, -e)
         d_start[:, i] = (zp - zm) / (2.0 * EPS)
         phi[:, i] = (_end_error(end0, endp) - _end_error(end0, endm)) / (2.0 * EPS)
-    return z0, -d_start @ np.linalg.inv(phi)
+    return z0, d_start, phi
 
 
 def test_displacement_model_jacobian(displacement_epochs):

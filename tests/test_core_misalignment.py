@@ -20,11 +20,11 @@ from test_core_jacobians import (
     EPS,
     Interval,
     Nominal,
-    _end_error,
     _interval_outcome,
     h_contact,
     h_standstill,
     h_velocity,
+    interval_differences,
     nominal_model,
     wheel_states,
 )
@@ -183,17 +183,9 @@ def test_displacement_misalignment_columns_against_the_exact_linearisation(
     exact columns up to 0.88-1.12, spin 14.4 rad/s; ratio 1.0000)."""
     epochs, config = displacement_columns
     for ep, columns in epochs:
-        zero = np.zeros(N_MISALIGNED)
-        _, end0 = _outcome(ep, config, zero)
-        d_start = np.zeros((3, N_MISALIGNED))
+        _, d_start, phi21 = interval_differences(_outcome, ep, config, N_MISALIGNED)
         phi = np.zeros((N_MISALIGNED, N_MISALIGNED))
-        for i in range(N_MISALIGNED):
-            e = zero.copy()
-            e[i] = EPS
-            zp, endp = _outcome(ep, config, e)
-            zm, endm = _outcome(ep, config, -e)
-            d_start[:, i] = (zp - zm) / (2.0 * EPS)
-            phi[:N_STATES, i] = (_end_error(end0, endp) - _end_error(end0, endm)) / (2.0 * EPS)
+        phi[:N_STATES] = phi21
         phi[MIS:, MIS:] = np.eye(2)
         exact = -d_start @ np.linalg.inv(phi)
         cross = [BG + j for j in across(0)]

@@ -218,7 +218,25 @@ def test_a_foxglove_viewer_sees_each_modules_thinned_samples(vehicle_run):
             assert m["accel_mps2"] == list(twin["linear_acceleration"].values())
 
 
-class OneModuleSink(SinkBase):
+class _TestSink(SinkBase):
+    """What a sink for these tests needs beside what it keeps: made from any table, nothing
+    to start, close or describe."""
+
+    @classmethod
+    def from_config(cls, table):
+        return cls()
+
+    async def start(self, loop):
+        pass
+
+    async def close(self):
+        pass
+
+    def describe(self):
+        return {}
+
+
+class OneModuleSink(_TestSink):
     """A sink written for the one-module daemon: `raw`/`samples` without `device`."""
 
     name = "onemodule"
@@ -228,13 +246,6 @@ class OneModuleSink(SinkBase):
         self.raw_chunks = self.sample_rows = self.poses = 0
         OneModuleSink.instances.append(self)
 
-    @classmethod
-    def from_config(cls, table):
-        return cls()
-
-    async def start(self, loop):
-        pass
-
     def pose(self, pose, host_ns):
         self.poses += 1
 
@@ -243,12 +254,6 @@ class OneModuleSink(SinkBase):
 
     def raw(self, host_ns, data):
         self.raw_chunks += 1
-
-    async def close(self):
-        pass
-
-    def describe(self):
-        return {}
 
 
 class ModulesSink(OneModuleSink):
@@ -338,7 +343,7 @@ class ListSource(Source):
         self._set_state("finished")
 
 
-class PoseSink(SinkBase):
+class PoseSink(_TestSink):
     """Keeps every pose the daemon publishes."""
 
     name = "keepposes"
@@ -348,21 +353,8 @@ class PoseSink(SinkBase):
         self.poses: list[dict] = []
         PoseSink.last = self
 
-    @classmethod
-    def from_config(cls, table):
-        return cls()
-
-    async def start(self, loop):
-        pass
-
     def pose(self, pose, host_ns):
         self.poses.append(pose.as_dict())
-
-    async def close(self):
-        pass
-
-    def describe(self):
-        return {}
 
 
 @pytest.fixture(scope="module")
