@@ -70,10 +70,11 @@ def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
     return recording
 
 
-def read_pair(args: argparse.Namespace | None, path: str) -> MultiCapture | None:
+def read_pair(args: argparse.Namespace | None, path: str, keep_samples: bool = True
+              ) -> MultiCapture | None:
     """The capture of several modules at ``path`` read per module, or None when ``path`` is
     anything else (then `read_input` reads it). The single-recording options do not apply to
-    it and are refused, naming them."""
+    it and are refused, naming them. ``keep_samples=False``: counts and spans only."""
     forced = None if args is None else getattr(args, "input_format", None)
     if forced not in (None, "capture") or not is_multi(path):
         return None
@@ -83,4 +84,4 @@ def read_pair(args: argparse.Namespace | None, path: str) -> MultiCapture | None
     if given:
         raise UserError(f"{', '.join(given)}: not an option of a capture of several modules "
                         f"({path})")
-    return load_modules(path)
+    return load_modules(path, keep_samples=keep_samples)

@@ -1,5 +1,6 @@
 """`wheelinsd inspect PATH [--json]`: what a recording holds and how healthy it is: for a capture
-or raw dump the link's frames and errors, for other formats the samples, rate and truth."""
+or raw dump the link's frames and errors (a capture of several modules: per module), for other
+formats the samples, rate and truth."""
 
 from __future__ import annotations
 
@@ -7,9 +8,12 @@ import argparse
 import json
 from dataclasses import asdict
 
-from wheelinsd.commands._inputs import INPUT_HELP, add_input_options, read_input
+from firmware_protocol.capture import MULTI_DEVICE_VERSION
+from wheelinsd.commands._inputs import INPUT_HELP, add_input_options, read_input, read_pair
 from wheelinsd.errors import UserError
 from wheelinsd.io.capture_files import CaptureData
+from wheelinsd.io.installation import METADATA_KEY
+from wheelinsd.io.modules import MultiCapture
 from wheelinsd.io.recording import Recording
 
 
@@ -22,8 +26,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "IMU samples and rate, CRC failures, skipped bytes, sequence gaps, the "
                     "truncated tail and the device info. The file is streamed (bounded memory "
                     "whatever its size). Exit status 2 when it cannot be read, is empty or holds "
-                    "no valid frame (the report is printed first). Other formats (WID trials, "
-                    "Wheel-INS binaries) report their samples, rate, device info and truth.",
+                    "no valid frame (the report is printed first). A capture of several "
+                    "modules (format version 2) is reported per module (its name, side, source "
+                    "and installation record), with the track width and the timeline. Other "
+                    "formats (WID trials, Wheel-INS binaries) report their samples, rate, "
+                    "device info and truth.",
     )
     p.add_argument("path", help=INPUT_HELP)
     add_input_options(p)
@@ -166,9 +173,73 @@ def _recording_text(s: dict) -> str:
     return "\n".join(lines)
 
 
+PAIR_KEYS = ("path", "kind", "file_bytes", "truncated_bytes")
+"""The keys of a module's report that are the file's, reported once for a capture of several."""
+
+
+def pair_summary(multi: MultiCapture) -> dict:
+    """The report of a capture of several modules as a JSON-ready dict: the file's keys, the
+    vehicle and timeline metadata, and per module (in the file's device order) the single
+    capture's report of its own stream, its name, side, source, time span on the common
+    timeline and installation record."""
+    first = multi.modules[0].data
+    modules = []
+    for m in multi.modules:
+        own = summary(m.data)
+        meta = dict(own.pop("metadata"))
+        for key in PAIR_KEYS:
+            own.pop(key)
+        modules.append({
+            "name": m.name, "side": m.side, "source": meta.get("source"),
+            "t_first_s": m.first_t_s, "t_last_s": m.last_t_s, **own,
+            "installation": meta.get(METADATA_KEY)})
+    meta = multi.metadata
+    return {
+        "path": multi.path, "kind": first.kind, "format_version": MULTI_DEVICE_VERSION,
+        "file_bytes": first.file_bytes, "truncated_bytes": first.truncated_bytes,
+        "track_width_m": multi.track_width_m, "track_from": multi.track_from,
+        "timeline": meta.get("timeline"), "modules": modules,
+        "metadata": {k: v for k, v in meta.items()
+                     if k not in ("devices", "vehicle", "timeline", METADATA_KEY)}}
+
+
+def _pair_text(s: dict) -> str:
+    timeline = s["timeline"]
+    lines = [f"{s['path']} ({s['kind']} of {len(s['modules'])} modules, format version "
+             f"{s['format_version']}, {s['file_bytes']} bytes)",
+             f"  track width   {s['track_width_m']:g} m ({s['track_from']})",
+             "  timeline      " + ("each device's time_origin_s on one clock (as imported or "
+                                   "simulated)" if timeline is None
+                                   else json.dumps(timeline, sort_keys=True)),
+             f"  truncated     {s['truncated_bytes']} bytes at the tail"]
+    for m in s["modules"]:
+        span = ("no samples" if m["t_first_s"] is None
+                else f"{m['t_first_s']:.3f} .. {m['t_last_s']:.3f} s on the common timeline")
+        lines.append(f"  module {m['name']} ({m['side']}), source {m['source'] or 'not stated'}"
+                     f", {span}")
+        own = {**m, **{k: s[k] for k in PAIR_KEYS}, "metadata": {}}
+        lines += ["  " + line for line in _text(own).splitlines()[1:]
+                  if not line.lstrip().startswith("truncated")]
+        lines.append("    installation  " + ("none" if m["installation"] is None
+                                            else json.dumps(m["installation"], sort_keys=True)))
+    if s["metadata"]:
+        lines.append(f"  metadata      {json.dumps(s['metadata'], sort_keys=True)}")
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     """Stream the file (bounded memory), print the report; a bad file raises UserError (exit 2),
     and so does a file with nothing decodable in it, after its report."""
+    multi = read_pair(args, args.path, keep_samples=False)
+    if multi is not None:
+        s = pair_summary(multi)
+        print(json.dumps(s, sort_keys=True) if args.json else _pair_text(s))
+        for m in s["modules"]:
+            problem = nothing_decodable({**m, "path": f"{s['path']} (module {m['name']})",
+                                         "kind": "capture", "file_bytes": s["file_bytes"]})
+            if problem:
+                raise UserError(problem)
+        return 0
     rec = read_input(args, args.path, keep_samples=False, report=not args.json)
     if rec.capture is None:
         r = recording_summary(rec)

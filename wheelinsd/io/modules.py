@@ -30,6 +30,9 @@ class ModuleData:
     name: str
     side: str
     data: CaptureData
+    first_t_s: float | None = None
+    """Its first and last sample's time on the common timeline (None: no sample)."""
+    last_t_s: float | None = None
 
 
 @dataclass
@@ -109,8 +112,15 @@ def _timelines(name: str, meta: dict, devices: int) -> list[HostTimeline] | None
     return [HostTimeline(epoch) for _ in range(devices)]
 
 
-def load_modules(path: str | os.PathLike) -> MultiCapture:
-    """Read every module of a multi-device capture; errors raise UserError naming the file."""
+def load_modules(path: str | os.PathLike, keep_samples: bool = True,
+                 records: list[tuple[int, int, bytes, int]] | None = None) -> MultiCapture:
+    """Read every module of a multi-device capture; errors raise UserError naming the file.
+
+    ``keep_samples=False`` keeps only each module's count and first and last time (bounded
+    memory: `wheelinsd inspect`). With a ``records`` list every record is fed through its
+    device's ingest alone, as the daemon does live, and ``(device, host_ns, data, samples it
+    completed)`` appended in file order (`wheelinsd export`; a device's flushed tail counts
+    to its last record)."""
     name = os.fspath(path)
     try:
         with open_capture(path) as reader:
@@ -122,25 +132,38 @@ def load_modules(path: str | os.PathLike) -> MultiCapture:
             ingests = [Ingest() for _ in entries]
             groups: list[list[bytes]] = [[] for _ in entries]
             sizes = [0] * len(entries)
-            arrays: list[list[np.ndarray]] = [[] for _ in entries]
+            kept = [_Kept(origin, keep_samples) for _, _, origin in entries]
             spans: list[list[int]] = [[] for _ in entries]
+            last_record = [-1] * len(entries)
             mapped = _timelines(name, meta, len(entries))
             for device, host_ns, data in reader.device_records():
-                spans[device].append(host_ns)
-                if mapped is not None:  # each chunk's samples by its own receive stamp
-                    arrays[device].append(mapped[device].map_array(
-                        host_ns, ingests[device].feed(data)))
+                if len(spans[device]) < 2:
+                    spans[device].append(host_ns)
+                else:
+                    spans[device][1] = host_ns
+                if mapped is not None or records is not None:  # chunk by chunk
+                    rows = ingests[device].feed(data)
+                    if mapped is not None:  # each chunk's samples by its own receive stamp
+                        mapped[device].map_array(host_ns, rows)
+                    kept[device].take(rows)
+                    if records is not None:
+                        last_record[device] = len(records)
+                        records.append((device, host_ns, data, len(rows)))
                     continue
                 groups[device].append(data)
                 sizes[device] += len(data)
                 if sizes[device] >= READ_GROUP:
-                    arrays[device].append(ingests[device].feed(b"".join(groups[device])))
+                    kept[device].take(ingests[device].feed(b"".join(groups[device])))
                     groups[device], sizes[device] = [], 0
             for i, ing in enumerate(ingests):
-                arrays[i].append(ing.feed(b"".join(groups[i])))
-                arrays[i].append(ing.flush())
+                kept[i].take(ing.feed(b"".join(groups[i])))
+                tail = ing.flush()
                 if mapped is not None and spans[i]:
-                    mapped[i].map_array(spans[i][-1], arrays[i][-1])
+                    mapped[i].map_array(spans[i][-1], tail)
+                kept[i].take(tail)
+                if records is not None and len(tail) and last_record[i] >= 0:
+                    d, h, b, n = records[last_record[i]]
+                    records[last_record[i]] = (d, h, b, n + len(tail))
             truncated = reader.truncated_bytes
         file_bytes = os.path.getsize(path)
     except CaptureError as exc:
@@ -149,20 +172,46 @@ def load_modules(path: str | os.PathLike) -> MultiCapture:
         raise UserError(f"{name}: cannot read: {exc.strerror or exc}") from exc
     common = {k: v for k, v in meta.items() if k not in ("devices", "installation")}
     modules = []
-    for i, (dev_name, side, origin) in enumerate(entries):
-        samples = np.concatenate([a for a in arrays[i] if len(a)] or [np.empty((0, 7))])
-        samples[:, 0] += origin
-        own = {**common, **{k: v for k, v in meta["devices"][i].items()
-                            if k not in ("name", "side", "time_origin_s")}, "module": dev_name}
+    for i, (dev_name, side, _) in enumerate(entries):
+        k = kept[i]
+        own = {**common, **{key: v for key, v in meta["devices"][i].items()
+                            if key not in ("name", "side", "time_origin_s")}, "module": dev_name}
         ing = ingests[i]
-        t = samples[:, 0]
         modules.append(ModuleData(dev_name, side, CaptureData(
-            path=f"{name}[{dev_name}]", kind="capture", samples=samples,
+            path=f"{name}[{dev_name}]", kind="capture", samples=k.samples(),
             device_info=ing.device_info, status=ing.status, counters=ing.counters,
             frames_by_type=dict(ing.decoder.frames_by_type), truncated_bytes=truncated,
-            duration=float(t[-1] - t[0]) if len(t) else 0.0, metadata=own,
+            duration=k.last - k.first if k.count else 0.0, metadata=own,
             host_span_s=(spans[i][-1] - spans[i][0]) * 1e-9 if spans[i] else None,
-            sample_count=len(samples), file_bytes=file_bytes)))
+            sample_count=k.count, file_bytes=file_bytes),
+            k.first if k.count else None, k.last if k.count else None))
     return MultiCapture(name, modules, track, track_from, meta)
 
 
+class _Kept:
+    """One module's samples as read: all of them, or only their count and first and last
+    time; device times are moved to the common timeline by the device's time origin."""
+
+    def __init__(self, origin: float, keep: bool) -> None:
+        self.origin = origin
+        self.keep = keep
+        self.arrays: list[np.ndarray] = []
+        self.count = 0
+        self.first = self.last = 0.0
+
+    def take(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        if self.keep:
+            self.arrays.append(rows)
+        if self.count == 0:
+            self.first = float(rows[0, 0]) + self.origin
+        self.last = float(rows[-1, 0]) + self.origin
+        self.count += len(rows)
+
+    def samples(self) -> np.ndarray | None:
+        if not self.keep:
+            return None
+        samples = np.concatenate(self.arrays or [np.empty((0, 7))])
+        samples[:, 0] += self.origin
+        return samples
