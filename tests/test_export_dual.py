@@ -4,15 +4,18 @@ write (mcap, rosbags, an evo-style TUM parse), the trajectory checked against `r
 
 from __future__ import annotations
 
+import base64
 import json
 
+import numpy as np
 import pytest
 
 from firmware_protocol import CaptureReader, CaptureWriter
 from wheelinsd.cli import main
 from wheelinsd.io import timeline
 from wheelinsd.io.capture_files import open_capture
-from wheelinsd.io.trajectory_files import write_csv
+from wheelinsd.io.modules import load_modules
+from wheelinsd.io.trajectory_files import read_csv, write_csv
 from wheelinsd.sim.transport import HOST_T0_NS
 from wheelinsd.sim.two_wheels import SIDES, capture_metadata, simulate_pair, write_pair_capture
 
@@ -119,3 +122,188 @@ def test_inspect_of_a_pair_with_a_bad_device_entry_names_the_file(pair_files, tm
     assert main(["inspect", str(bad)]) == 2
     err = capsys.readouterr().err
     assert str(bad) in err and "devices[1]" in err and "'front'" in err
+
+
+# -- export -------------------------------------------------------------------------------
+
+
+def mcap_file(path):
+    """{topic: [(log_time, JSON)]}, {topic: channel metadata}, every message in file order as
+    (topic, log_time, JSON), and the file's metadata; each message validated against its
+    channel's schema (`jsonschema`), read with the `mcap` package's reader."""
+    mcap_reader = pytest.importorskip("mcap.reader", reason="the [mcap] extra is not installed")
+    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (test extra)")
+    by_topic: dict[str, list] = {}
+    order, validators = [], {}
+    with open(path, "rb") as fh:
+        reader = mcap_reader.make_reader(fh)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            obj = json.loads(message.data)
+            if channel.topic not in validators:
+                validators[channel.topic] = jsonschema.Draft7Validator(json.loads(schema.data))
+            validators[channel.topic].validate(obj)
+            by_topic.setdefault(channel.topic, []).append((message.log_time, obj))
+            order.append((channel.topic, message.log_time, obj))
+        summary = reader.get_summary()
+        channels = {c.topic: dict(c.metadata) for c in summary.channels.values()}
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert summary.statistics.message_count == len(order)
+    return by_topic, channels, order, meta
+
+
+def enu(traj):
+    """ENU positions of a NED trajectory (x east, y north, z up), by hand."""
+    return np.column_stack([traj.east_m, traj.north_m, -traj.down_m])
+
+
+def test_mcap_export_of_a_pair_holds_each_modules_link_and_the_fused_poses(pair_files,
+                                                                           tmp_path):
+    _, cap, truth, est_path = pair_files
+    out = tmp_path / "pair.mcap"
+    assert main(["export", str(cap), "--init-from", str(truth), "--format", "mcap",
+                 "--out", str(out)]) == 0
+    topics, channels, order, meta = mcap_file(out)
+    # the live two-module daemon's channels: per module raw and imu, no single-link ones
+    assert set(topics) == {"/wheelinsd/left/raw", "/wheelinsd/right/raw",
+                           "/wheelinsd/left/imu", "/wheelinsd/right/imu", "/wheelinsd/pose",
+                           "/tf", "/wheelinsd/state", "/wheelinsd/health"}
+    _, recs = records(cap)
+    multi = load_modules(cap)
+    offsets = set()
+    for index, side in enumerate(SIDES):
+        assert channels[f"/wheelinsd/{side}/raw"] == {"device": side}
+        assert channels[f"/wheelinsd/{side}/imu"] == {"device": side}
+        raw = topics[f"/wheelinsd/{side}/raw"]
+        mine = [(h, d) for dev, h, d in recs if dev == index]
+        assert [(m["host_ns"], base64.b64decode(m["data"])) for _, m in raw] == mine
+        assert [t for t, _ in raw] == [h for h, _ in mine]  # a simulated capture's own clock
+        imu = topics[f"/wheelinsd/{side}/imu"]
+        assert {m["frame_id"] for _, m in imu} == {f"imu_{side}"}
+        got = np.array([[m["t_dev_s"], *(m["angular_velocity"][k] for k in "xyz"),
+                         *(m["linear_acceleration"][k] for k in "xyz")] for _, m in imu])
+        samples = multi.by_side(side).data.kept_samples()
+        np.testing.assert_array_equal(got, samples)
+        offsets |= set((np.array([t for t, _ in imu])
+                        - np.round(samples[:, 0] * 1e9).astype(np.int64)).tolist())
+    assert len(offsets) == 1  # both modules' samples on the host clock by one offset
+    assert meta["wheelinsd"]["time_base"] == "capture_host_ns"
+    assert meta["wheelinsd"]["time_offset_ns"] == str(offsets.pop())
+    est = read_csv(est_path)
+    state = [m for _, m in topics["/wheelinsd/state"]]
+    assert len(state) == len(est) == len(topics["/wheelinsd/pose"]) == len(topics["/tf"])
+    for name in ("t_s", "north_m", "east_m", "heading_deg", "std_north_m", "std_heading_deg"):
+        column = est.std[name] if name.startswith("std_") else getattr(est, name)
+        np.testing.assert_allclose([m[name] for m in state], column, rtol=1e-8, atol=1e-9)
+    pos = np.array([[m["pose"]["position"][k] for k in "xyz"] for _, m in
+                    topics["/wheelinsd/pose"]])
+    np.testing.assert_allclose(pos, enu(est), atol=1e-8)
+    # file order: each chunk before its samples (none stamped after its chunk arrived), and a
+    # pose once both modules' samples reach its time (or a module has no more to come), not a
+    # chunk (4 samples, 20 ms) later: the order in which the live daemon publishes
+    left = {s: len(topics[f"/wheelinsd/{s}/imu"]) for s in SIDES}
+    latest = dict.fromkeys(SIDES, -np.inf)
+    chunk_ns = {}
+    for topic, log_time, obj in order:
+        side = topic.split("/")[2] if topic.count("/") == 3 else None
+        if topic.endswith("/raw"):
+            chunk_ns[side] = log_time
+        elif topic.endswith("/imu"):
+            assert log_time <= chunk_ns[side]
+            latest[side] = obj["t_dev_s"]
+            left[side] -= 1
+        elif topic == "/wheelinsd/state":
+            assert all(latest[s] >= obj["t_s"] or left[s] == 0 for s in SIDES)
+            waiting = [latest[s] for s in SIDES if left[s]]
+            assert not waiting or min(waiting) <= obj["t_s"] + 0.025
+    last_chunk = max(i for i, (topic, *_) in enumerate(order) if topic.endswith("/raw"))
+    end = min(latest.values())
+    assert all(obj["t_s"] > end - 0.025 for topic, _, obj in order[last_chunk:]
+               if topic == "/wheelinsd/state")
+    health = [m for _, m in topics["/wheelinsd/health"]]
+    assert len(health) == 1 and health[0]["kind"] == "export"
+    assert health[0]["samples"] == sum(len(topics[f"/wheelinsd/{s}/imu"]) for s in SIDES)
+    assert set(health[0]["ingest_counters"]) == set(SIDES)
+    assert health[0]["filter_counters"]["fusion"]["constraint_updates"] > 0
+
+
+def test_a_recorded_pair_exports_on_utc_as_replay_runs_it(pair_files, tmp_path):
+    """The daemon's recording (host-receive timeline, host clock pair): raw chunks on UTC
+    through the pair, the samples on the timeline as `replay` reads them, and the csv export
+    is replay's trajectory byte for byte."""
+    _, cap, truth, _ = pair_files
+    live = as_recorded(cap, tmp_path / "live.wcap")
+    out, est = tmp_path / "live.mcap", tmp_path / "est.csv"
+    assert main(["export", str(live), "--init-from", str(truth), "--format", "mcap",
+                 "--out", str(out)]) == 0
+    topics, _, _, meta = mcap_file(out)
+    assert meta["wheelinsd"]["time_base"] == "host_utc_ns"
+    _, recs = records(live)
+    utc = CLOCK["realtime_ns"] - CLOCK["monotonic_ns"]
+    multi = load_modules(live)
+    for index, side in enumerate(SIDES):
+        raw = topics[f"/wheelinsd/{side}/raw"]
+        assert [t for t, _ in raw] == [h + utc for dev, h, _ in recs if dev == index]
+        t_dev = [m["t_dev_s"] for _, m in topics[f"/wheelinsd/{side}/imu"]]
+        assert t_dev == multi.by_side(side).data.kept_samples()[:, 0].tolist()
+    assert main(["replay", str(live), "--init-from", str(truth), "--out", str(est)]) == 0
+    csv = tmp_path / "e.csv"
+    assert main(["export", str(live), "--init-from", str(truth), "--format", "csv",
+                 "--out", str(csv)]) == 0
+    assert csv.read_bytes() == est.read_bytes()
+
+
+def test_rosbag2_of_a_pair_is_the_fused_axle_centre(pair_files, tmp_path):
+    rosbag2 = pytest.importorskip("rosbags.rosbag2", reason="the [ros] extra is not installed")
+    from rosbags.typesys import Stores, get_typestore
+
+    _, cap, truth, est_path = pair_files
+    out = tmp_path / "bag"
+    assert main(["export", str(cap), "--init-from", str(truth), "--format", "rosbag2",
+                 "--out", str(out)]) == 0
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with rosbag2.Reader(out) as reader:
+        assert {c.topic for c in reader.connections} == {"/odom", "/tf"}  # docs: no IMU
+        odom = [store.deserialize_cdr(d, c.msgtype) for c, _, d in reader.messages()
+                if c.topic == "/odom"]
+    est = read_csv(est_path)
+    assert len(odom) == len(est)
+    pos = np.array([[getattr(m.pose.pose.position, k) for k in "xyz"] for m in odom])
+    np.testing.assert_allclose(pos, enu(est), atol=1e-8)
+    cov = np.array([m.pose.covariance for m in odom]).reshape(-1, 6, 6)
+    np.testing.assert_allclose(cov[:, 1, 1], est.std["std_north_m"] ** 2, rtol=1e-7)
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in odom]
+    assert stamps == sorted(stamps)
+
+
+def test_tum_and_csv_of_a_pair_are_replays_trajectory(pair_files, tmp_path):
+    pair, cap, truth, est_path = pair_files
+    csv, tum, truth_tum = tmp_path / "e.csv", tmp_path / "e.tum", tmp_path / "t.tum"
+    for fmt, out in (("csv", csv), ("tum", tum)):
+        assert main(["export", str(cap), "--init-from", str(truth), "--format", fmt,
+                     "--out", str(out)]) == 0
+    assert csv.read_bytes() == est_path.read_bytes()
+    assert main(["export", str(truth), "--format", "tum", "--out", str(truth_tum)]) == 0
+    # evo's TUM parse (whitespace columns t x y z qx qy qz qw) and its association by stamp
+    est, ref = np.loadtxt(tum), np.loadtxt(truth_tum)
+    assert est.shape[1] == 8 and ref.shape[1] == 8
+    j = np.clip(np.searchsorted(ref[:, 0], est[:, 0]), 0, len(ref) - 1)
+    assert np.abs(ref[j, 0] - est[:, 0]).max() <= 0.01  # every estimate pairs with a truth
+    # the fused axle centre follows the axle centre's truth
+    assert np.hypot(*(est[:, 1:3] - ref[j, 1:3]).T).max() < 0.5
+    np.testing.assert_allclose(est[:, 1:4], np.column_stack(
+        [read_csv(est_path).north_m, read_csv(est_path).east_m, read_csv(est_path).down_m]),
+        atol=1e-8)
+    assert np.linalg.norm(est[:, 4:], axis=1) == pytest.approx(1.0, abs=1e-8)
+
+
+def test_export_of_a_pair_with_a_bad_track_width_names_the_file_and_key(pair_files, tmp_path,
+                                                                       capsys):
+    pair, cap, _, _ = pair_files
+    meta = capture_metadata(pair)
+    meta["vehicle"]["track_width_m"] = 9.0
+    bad = rewrite(cap, tmp_path / "wide.wcap", meta)
+    assert main(["export", str(bad), "--format", "tum", "--out", str(tmp_path / "x.tum")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "track_width_m" in err
+    assert not (tmp_path / "x.tum").exists()

@@ -52,6 +52,14 @@ def run_fused(multi: MultiCapture, tables: dict[str, dict], axle: dict | None = 
               ) -> tuple[Trajectory, dict]:
     """The fused run: the axle centre's trajectory and the counters (each wheel's and the
     constraint's); ``axle``: `AxleConfig` settings other than the track width."""
+    core = fused_core(multi, tables, axle)
+    return core.trajectory(), fused_counters(multi, core)
+
+
+def fused_core(multi: MultiCapture, tables: dict[str, dict], axle: dict | None = None
+               ) -> DualCore:
+    """`run_fused`'s core, run over both modules' samples and finished (a wheel's alignment
+    problem is warned on stderr)."""
     core = DualCore({s: FilterConfig.from_mapping(tables[s]) for s in SIDES},
                     AxleConfig(multi.track_width_m, **(axle or {})), record=True)
     core.run(samples_by_side(multi))
@@ -60,9 +68,14 @@ def run_fused(multi: MultiCapture, tables: dict[str, dict], axle: dict | None = 
         problem = w.core.alignment_problem()
         if problem:
             print(f"warning: {s}: {problem}", file=sys.stderr)
+    return core
+
+
+def fused_counters(multi: MultiCapture, core: DualCore) -> dict:
+    """The fused run's counters: ``fusion`` (the constraint's), then each module's core's."""
     counters: dict = {"fusion": dict(core.counters)}
     counters.update({m.name: dict(core.wheels[m.side].core.counters) for m in multi.modules})
-    return core.trajectory(), counters
+    return counters
 
 
 def run_alone(multi: MultiCapture, side: str, table: dict, run_single: SingleRun

@@ -1,5 +1,6 @@
-"""`wheelinsd export`: a capture (run through the filter as `replay` does) or a trajectory CSV
-written for other tools: csv, tum (evo), mcap (Foxglove), rosbag2 (ROS 2)."""
+"""`wheelinsd export`: a capture (run through the filter as `replay` does; a capture of two
+modules: the fused axle centre) or a trajectory CSV written for other tools: csv, tum (evo),
+mcap (Foxglove), rosbag2 (ROS 2)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from wheelinsd.commands._inputs import read_pair
 from wheelinsd.commands._progress import progress
 from wheelinsd.core import MODELS
 from wheelinsd.errors import UserError
+from wheelinsd.io.modules import MultiCapture
 from wheelinsd.io.paths import check_outputs
 from wheelinsd.io.trajectory_files import read_csv
 from wheelinsd.trajectory import Trajectory
@@ -28,9 +31,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "export", help="write a capture's estimate or a trajectory as csv, tum, mcap or rosbag2",
         description="Write a trajectory for other tools. PATH is a capture or raw dump (run "
         "through the filter as `replay` does, with the same --config, --set, --model and "
-        "--init-from) or a trajectory CSV (a truth or an estimate; written as it is). Formats: "
+        "--init-from; a capture of two modules: the fused axle centre, as replay writes it) "
+        "or a trajectory CSV (a truth or an estimate; written as it is). Formats: "
         "csv (the truth CSV format), tum (for evo), mcap (Foxglove: raw chunks, samples, poses "
-        "and health of a capture; poses of a trajectory), rosbag2 (a ROS 2 bag folder: "
+        "and health of a capture, per module on /wheelinsd/SIDE/raw and /wheelinsd/SIDE/imu "
+        "for two modules; poses of a trajectory), rosbag2 (a ROS 2 bag folder: "
         "nav_msgs/Odometry on /odom and /tf, ENU world, FLU body). See docs/formats.md.")
     p.add_argument("path", metavar="PATH", help="capture, raw dump or trajectory CSV")
     p.add_argument("--format", required=True, choices=FORMATS, help="output format")
@@ -65,6 +70,10 @@ class Loaded:
     sample_ns: np.ndarray | None = None
     summary: dict[str, object] | None = None
     metadata: dict[str, str] = field(default_factory=dict)
+    chunk_devices: list[str | None] | None = None
+    """A capture of two modules: each chunk's module (its side), the samples in chunk order."""
+    pose_ends: np.ndarray | None = None
+    """A capture of two modules: the trajectory rows written once each chunk is."""
 
 
 def _is_capture(path: str) -> bool:
@@ -98,7 +107,77 @@ def load(args: argparse.Namespace, need_raw: bool) -> Loaded:
         traj = read_csv(args.path)
         return Loaded(traj, np.round(traj.t_s * 1e9).astype(np.int64), "device_ns",
                       metadata={"source": str(args.path)})
+    multi = read_pair(args, args.path)
+    if multi is not None:
+        return _load_pair(args, multi, need_raw)
     return _load_capture(args, need_raw)
+
+
+def _load_pair(args: argparse.Namespace, multi: MultiCapture, need_raw: bool) -> Loaded:
+    """A capture of two modules through the two-wheel fusion as `replay` runs it (the fused
+    axle centre); with ``need_raw`` each module's chunks and samples on the host clock, as
+    `_load_capture` places one module's, and after each chunk the poses both modules' samples
+    so far determine (the rows up to the earlier of their latest samples: the order the live
+    daemon publishes them in)."""
+    from wheelinsd.commands._pair import fused_core, fused_counters
+    from wheelinsd.commands.replay import pair_tables
+    from wheelinsd.io.modules import load_modules
+
+    core = fused_core(multi, pair_tables(args, multi))
+    traj = core.trajectory()
+    model = next(iter(core.wheels.values())).core.config.model
+    summary: dict[str, object] = {
+        "kind": "export", "source": {"kind": "capture", "name": str(args.path),
+                                     "modules": [{"name": m.name, "side": m.side}
+                                                 for m in multi.modules],
+                                     "track_width_m": multi.track_width_m},
+        "samples": sum(m.data.sample_count for m in multi.modules), "model": model,
+        "filter_status": core.status.value, "filter_status_reason": core.status_reason,
+        "filter_counters": fused_counters(multi, core),
+        "ingest_counters": {m.name: dict(m.data.counters) for m in multi.modules}}
+    loaded = Loaded(traj, np.zeros(len(traj), dtype=np.int64), "device_ns", summary=summary,
+                    metadata={"source": str(args.path), "model": model,
+                              "modules": ",".join(f"{m.name}={m.side}" for m in multi.modules),
+                              "track_width_m": f"{multi.track_width_m:g}"})
+    if not need_raw:
+        return loaded
+    records: list[tuple[int, int, bytes, int]] = []
+    chunked = load_modules(args.path, records=records)
+    for whole, alone in zip(multi.modules, chunked.modules, strict=True):
+        a, b = whole.data.kept_samples(), alone.data.kept_samples()
+        if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
+            raise UserError(f"{args.path}: module {whole.name}: ingest chunk by chunk gave "
+                            "other samples than the whole file: cannot place samples on the "
+                            "chunks' receive times")
+    sides = [m.side for m in multi.modules]
+    by_device = [m.data.kept_samples() for m in multi.modules]
+    taken = [0] * len(sides)
+    last_record = {d: i for i, (d, *_) in enumerate(records)}
+    latest = [-np.inf] * len(sides)
+    parts, frontier = [], np.empty(len(records))
+    for i, (device, _, _, n) in enumerate(records):
+        rows = by_device[device][taken[device]:taken[device] + n]
+        taken[device] += n
+        parts.append(rows)
+        if n:
+            latest[device] = float(rows[-1, 0])
+        waiting = [latest[d] for d in range(len(sides)) if last_record.get(d, -1) > i]
+        frontier[i] = min(waiting) if waiting else np.inf
+    samples = np.concatenate(parts or [np.empty((0, 7))])
+    per_chunk = np.array([r[3] for r in records], dtype=np.int64)
+    t_ns = np.round(samples[:, 0] * 1e9).astype(np.int64)
+    utc, loaded.time_base = _utc_offset(multi.metadata)
+    chunk_ns = np.array([r[1] for r in records], dtype=np.int64) + utc
+    offset = int(np.min(np.repeat(chunk_ns, per_chunk) - t_ns)) if len(samples) else 0
+    loaded.chunks = [(host_ns, data) for _, host_ns, data, _ in records]
+    loaded.chunk_devices = [sides[r[0]] for r in records]
+    loaded.chunk_ns, loaded.chunk_samples = chunk_ns, per_chunk
+    loaded.samples, loaded.sample_ns = samples, t_ns + offset
+    loaded.pose_ns = np.round(traj.t_s * 1e9).astype(np.int64) + offset
+    loaded.pose_ends = np.maximum.accumulate(
+        np.searchsorted(traj.t_s, frontier, side="right")) if len(records) else None
+    loaded.metadata["time_offset_ns"] = str(offset)
+    return loaded
 
 
 def _load_capture(args: argparse.Namespace, need_raw: bool) -> Loaded:
@@ -232,7 +311,8 @@ def run(args: argparse.Namespace) -> int:
             count = write_mcap(out, traj, loaded.pose_ns, time_base=loaded.time_base,
                                chunks=loaded.chunks, chunk_ns=loaded.chunk_ns,
                                chunk_samples=loaded.chunk_samples, samples=loaded.samples,
-                               sample_ns=loaded.sample_ns, summary=loaded.summary,
+                               sample_ns=loaded.sample_ns, chunk_devices=loaded.chunk_devices,
+                               pose_ends=loaded.pose_ends, summary=loaded.summary,
                                metadata=loaded.metadata,
                                progress=lambda n: bar.update(n - bar.n))
         what = f"{count} messages ({len(traj)} poses, {len(loaded.chunks)} raw chunks)"

@@ -109,9 +109,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_pair(args: argparse.Namespace, multi: MultiCapture) -> int:
-    """Replay a capture of two modules: the fused axle centre (docs/filter.md, "Two wheels")."""
-    from wheelinsd.commands._pair import module_tables, run_fused, start_tables
+def pair_tables(args: argparse.Namespace, multi: MultiCapture) -> dict[str, dict]:
+    """Each wheel's [filter] table as `replay` runs a capture of two modules (its installation
+    records under ``--config``/``--set``, ``--model``, the start from ``--init-from``); `export`
+    runs the same."""
+    from wheelinsd.commands._pair import module_tables, start_tables
 
     for m in multi.modules:
         if len(m.data.kept_samples()) == 0:
@@ -124,7 +126,14 @@ def run_pair(args: argparse.Namespace, multi: MultiCapture) -> int:
         tables = start_tables(multi, tables, truth, truth is not None, False)
     except UserError as exc:
         raise UserError(f"{args.init_from}: {exc}") from None
-    traj, counters = run_fused(multi, tables)
+    return tables
+
+
+def run_pair(args: argparse.Namespace, multi: MultiCapture) -> int:
+    """Replay a capture of two modules: the fused axle centre (docs/filter.md, "Two wheels")."""
+    from wheelinsd.commands._pair import run_fused
+
+    traj, counters = run_fused(multi, pair_tables(args, multi))
     if args.out is not None:
         formats.write_trajectory(args.out, traj, args.format)
     last = traj.as_array()[-1] if len(traj) else None
