@@ -307,3 +307,19 @@ def test_export_of_a_pair_with_a_bad_track_width_names_the_file_and_key(pair_fil
     err = capsys.readouterr().err
     assert str(bad) in err and "track_width_m" in err
     assert not (tmp_path / "x.tum").exists()
+
+
+def test_inspect_refuses_a_pair_whose_module_holds_no_valid_frame(pair_files, tmp_path,
+                                                                 capsys):
+    """The right module's link replaced by bytes of no frame: the report is printed, then
+    exit 2 naming the file and the module."""
+    pair, cap, _, _ = pair_files
+    right = SIDES.index("right")
+    rng = np.random.default_rng(3)
+    noise = rewrite(cap, tmp_path / "noise.wcap", capture_metadata(pair),
+                    edit=lambda i, d, data: (rng.integers(0, 256, len(data), dtype=np.uint8)
+                                             .tobytes() if d == right else data))
+    assert main(["inspect", str(noise)]) == 2
+    out, err = capsys.readouterr()
+    assert "module left (left)" in out and "module right (right)" in out
+    assert f"{noise} (module right): nothing decodable" in err

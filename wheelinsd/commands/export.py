@@ -315,7 +315,9 @@ def run(args: argparse.Namespace) -> int:
                                pose_ends=loaded.pose_ends, summary=loaded.summary,
                                metadata=loaded.metadata,
                                progress=lambda n: bar.update(n - bar.n))
-        what = f"{count} messages ({len(traj)} poses, {len(loaded.chunks)} raw chunks)"
+        what = f"{count} messages ({len(traj)} poses, {len(loaded.chunks)} raw chunks" + (
+            f" of modules {', '.join(map(str, dict.fromkeys(loaded.chunk_devices)))})"
+            if loaded.chunk_devices else ")")
     else:
         from wheelinsd.io.rosbag2 import write_rosbag2
 
