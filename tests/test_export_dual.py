@@ -4,6 +4,7 @@ write (mcap, rosbags, an evo-style TUM parse), the trajectory checked against `r
 
 from __future__ import annotations
 
+import asyncio
 import base64
 import json
 
@@ -147,8 +148,11 @@ def mcap_file(path):
             order.append((channel.topic, message.log_time, obj))
         summary = reader.get_summary()
         channels = {c.topic: dict(c.metadata) for c in summary.channels.values()}
+        schemas = {c.topic: summary.schemas[c.schema_id].name
+                   for c in summary.channels.values()}
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert summary.statistics.message_count == len(order)
+    meta["schemas"] = schemas
     return by_topic, channels, order, meta
 
 
@@ -323,3 +327,68 @@ def test_inspect_refuses_a_pair_whose_module_holds_no_valid_frame(pair_files, tm
     out, err = capsys.readouterr()
     assert "module left (left)" in out and "module right (right)" in out
     assert f"{noise} (module right): nothing decodable" in err
+
+
+def test_the_export_of_a_daemon_recording_looks_like_the_daemons_own_mcap(tmp_path):
+    """The two-module daemon records a capture and an `[mcap]` file of the same run; the
+    capture's export has the same channels (topics, schemas, channel metadata), the same raw
+    chunks and the same samples on the same timeline, module by module."""
+    pytest.importorskip("mcap.writer", reason="the [mcap] extra is not installed")
+    from wheelinsd.daemon import config as daemon_config
+    from wheelinsd.daemon.vehicle import VehiclePipeline
+
+    src = "simpair://stop-and-go/{side}?seed=0&speed=8&duration=20"
+    config = daemon_config.from_mapping({
+        "vehicle": {"track_width_m": 0.4},
+        "publish": {"address": "udp://127.0.0.1:0", "stale_timeout_s": 3600},
+        "record": {"dir": str(tmp_path / "caps")},
+        "mcap": {"directory": str(tmp_path / "mcap")},
+        "modules": {s: {"source": src.format(side=s), "name": f"rear-{s}"} for s in SIDES}})
+    assert asyncio.run(VehiclePipeline(config).run()) == 0
+    (capture,) = sorted((tmp_path / "caps").glob("*.wcap"))
+    (live,) = sorted((tmp_path / "mcap").glob("*.mcap"))
+    out = tmp_path / "export.mcap"
+    assert main(["export", str(capture), "--format", "mcap", "--out", str(out)]) == 0
+    live_topics, live_channels, _, live_meta = mcap_file(live)
+    topics, channels, _, meta = mcap_file(out)
+    assert channels == live_channels and meta["schemas"] == live_meta["schemas"]
+    assert meta["wheelinsd"]["time_base"] == live_meta["wheelinsd"]["time_base"]
+    for side in SIDES:
+        raw, live_raw = (t[f"/wheelinsd/{side}/raw"] for t in (topics, live_topics))
+        assert len(raw) > 100 and [m for _, m in raw] == [m for _, m in live_raw]
+        # both on UTC, each through its own reading of the clock pair (the recorder's
+        # host_clock, the sink's at its start): one constant apart, within a millisecond
+        apart = {t - u for (t, _), (u, _) in zip(raw, live_raw, strict=True)}
+        assert len(apart) == 1 and abs(apart.pop()) < 1_000_000
+        imu, live_imu = ([m for _, m in t[f"/wheelinsd/{side}/imu"]] for t in (topics,
+                                                                                live_topics))
+        assert len(imu) > 1000
+        assert [{k: v for k, v in m.items() if k != "timestamp"} for m in imu] == [
+            {k: v for k, v in m.items() if k != "timestamp"} for m in live_imu]
+
+
+def test_captures_stamped_from_zero_export_with_every_log_time_shifted_alike(pair_files,
+                                                                             tmp_path):
+    """The importers' SI captures count their records from 0, each stamped at its first
+    sample: placing the samples before their chunk's stamp would log them before 0 (MCAP and
+    rosbag2 times are unsigned). One module (an imported Wheel-INS binary) and two (the pair's
+    records moved to start at 0) both export; every log time moves by the same shift, stated
+    in the metadata, and the chunks keep their own stamps in ``host_ns``."""
+    pytest.importorskip("rosbags.rosbag2", reason="the [ros] extra is not installed")
+    pair, cap, _, _ = pair_files
+    _, recs = records(cap)
+    zero = rewrite(cap, tmp_path / "zero.wcap", capture_metadata(pair), shift_ns=-recs[0][1])
+    binary = tmp_path / "one.bin"
+    binary.write_bytes(pair.runs["left"].samples().astype("<f8").tobytes())
+    one = tmp_path / "one.wcap"
+    assert main(["import", "wheelins-bin", str(binary), "--out", str(one)]) == 0
+    for capture, raw_topics in ((zero, [f"/wheelinsd/{s}/raw" for s in SIDES]),
+                                (one, ["/wheelinsd/raw"])):
+        out = tmp_path / f"{capture.stem}.mcap"
+        assert main(["export", str(capture), "--format", "mcap", "--out", str(out)]) == 0
+        topics, _, order, meta = mcap_file(out)
+        shift = int(meta["wheelinsd"]["time_shift_ns"])
+        assert shift > 0 and min(t for _, t, _ in order) == 0
+        for topic in raw_topics:
+            assert all(t == m["host_ns"] + shift for t, m in topics[topic])
+    assert main(["export", str(one), "--format", "rosbag2", "--out", str(tmp_path / "bag")]) == 0

@@ -177,7 +177,7 @@ def _load_pair(args: argparse.Namespace, multi: MultiCapture, need_raw: bool) ->
     loaded.pose_ends = np.maximum.accumulate(
         np.searchsorted(traj.t_s, frontier, side="right")) if len(records) else None
     loaded.metadata["time_offset_ns"] = str(offset)
-    return loaded
+    return _not_before_zero(loaded)
 
 
 def _load_capture(args: argparse.Namespace, need_raw: bool) -> Loaded:
@@ -220,6 +220,27 @@ def _load_capture(args: argparse.Namespace, need_raw: bool) -> Loaded:
     loaded.samples, loaded.sample_ns = samples, t_ns + offset
     loaded.pose_ns = np.round(traj.t_s * 1e9).astype(np.int64) + offset
     loaded.metadata["time_offset_ns"] = str(offset)
+    return _not_before_zero(loaded)
+
+
+def _not_before_zero(loaded: Loaded) -> Loaded:
+    """Log times are unsigned (MCAP, rosbag2): a capture whose records count from 0 and are
+    stamped at their first sample (the importers' SI captures) puts its first samples, placed
+    before their chunk's stamp, before 0. Then every log time (chunks too) moves later by the
+    same amount, stated in the metadata as ``time_shift_ns`` (a chunk's own stamp stays in its
+    message's ``host_ns``); any other file is left as it is."""
+    times = [a for a in (loaded.chunk_ns, loaded.sample_ns, loaded.pose_ns)
+             if a is not None and len(a)]
+    low = min((int(a.min()) for a in times), default=0)
+    if low >= 0:
+        return loaded
+    shift = -low
+    if loaded.chunk_ns is not None:
+        loaded.chunk_ns = loaded.chunk_ns + shift
+    if loaded.sample_ns is not None:
+        loaded.sample_ns = loaded.sample_ns + shift
+    loaded.pose_ns = loaded.pose_ns + shift
+    loaded.metadata["time_shift_ns"] = str(shift)
     return loaded
 
 

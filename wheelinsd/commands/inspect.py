@@ -11,6 +11,7 @@ from dataclasses import asdict
 from firmware_protocol.capture import MULTI_DEVICE_VERSION
 from wheelinsd.commands._inputs import INPUT_HELP, add_input_options, read_input, read_pair
 from wheelinsd.errors import UserError
+from wheelinsd.io import installation
 from wheelinsd.io.capture_files import CaptureData
 from wheelinsd.io.installation import METADATA_KEY
 from wheelinsd.io.modules import MultiCapture
@@ -220,8 +221,7 @@ def _pair_text(s: dict) -> str:
         own = {**m, **{k: s[k] for k in PAIR_KEYS}, "metadata": {}}
         lines += ["  " + line for line in _text(own).splitlines()[1:]
                   if not line.lstrip().startswith("truncated")]
-        lines.append("    installation  " + ("none" if m["installation"] is None
-                                            else json.dumps(m["installation"], sort_keys=True)))
+        lines.append(f"    installation  {installation.describe(m['installation'])}")
     if s["metadata"]:
         lines.append(f"  metadata      {json.dumps(s['metadata'], sort_keys=True)}")
     return "\n".join(lines)
