@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -392,3 +393,27 @@ def test_captures_stamped_from_zero_export_with_every_log_time_shifted_alike(pai
         for topic in raw_topics:
             assert all(t == m["host_ns"] + shift for t, m in topics[topic])
     assert main(["export", str(one), "--format", "rosbag2", "--out", str(tmp_path / "bag")]) == 0
+
+
+WID_TRIAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "wid" / "trial02"
+
+
+@pytest.mark.skipif(not (WID_TRIAL / "IMU4.csv").is_file(),
+                    reason="WID trial02 not present in ../shared/data/wid")
+def test_an_imported_wid_pair_exports_as_replay_runs_it(tmp_path):
+    """Real data: both rear hubs of WID trial02 (40 s), the second on the first's clock by
+    its time origin: csv is replay's file, and the MCAP holds each hub's samples."""
+    cap, truth = tmp_path / "pair.wcap", tmp_path / "truth.csv"
+    assert main(["import", "wid", str(WID_TRIAL), "--imu", "IMU4,IMU2", "--duration", "40",
+                 "--track-width", "1.49", "--out", str(cap), "--truth", str(truth)]) == 0
+    est, csv, out = tmp_path / "est.csv", tmp_path / "e.csv", tmp_path / "pair.mcap"
+    assert main(["replay", str(cap), "--init-from", str(truth), "--out", str(est)]) == 0
+    assert main(["export", str(cap), "--init-from", str(truth), "--format", "csv",
+                 "--out", str(csv)]) == 0
+    assert csv.read_bytes() == est.read_bytes()
+    assert main(["export", str(cap), "--format", "mcap", "--out", str(out)]) == 0
+    topics, _, _, _ = mcap_file(out)
+    multi = load_modules(cap)
+    for m in multi.modules:
+        got = [r["t_dev_s"] for _, r in topics[f"/wheelinsd/{m.side}/imu"]]
+        assert got == m.data.kept_samples()[:, 0].tolist()

@@ -219,7 +219,8 @@ def _pair_text(s: dict) -> str:
         lines.append(f"  module {m['name']} ({m['side']}), source {m['source'] or 'not stated'}"
                      f", {span}")
         own = {**m, **{k: s[k] for k in PAIR_KEYS}, "metadata": {}}
-        lines += ["  " + line for line in _text(own).splitlines()[1:]
+        lines += ["  " + line.replace("s device clock", "s common timeline")
+                  for line in _text(own).splitlines()[1:]
                   if not line.lstrip().startswith("truncated")]
         lines.append(f"    installation  {installation.describe(m['installation'])}")
     if s["metadata"]:
