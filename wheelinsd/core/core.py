@@ -30,7 +30,6 @@ from wheelinsd.core.epocharrays import (
     EpochArrays,
     epoch_arrays,
     epoch_arrays_compiled,
-    travelled,
 )
 from wheelinsd.core.interval import MeanToPoint
 from wheelinsd.core.layout import (
@@ -104,6 +103,7 @@ class FilterCore:
         self.aligner = Aligner(cfg, self._axle)
         self.nav: NavState | None = None  # from the alignment on
         self._rows: list[np.ndarray | list[float]] = []  # raw rows since the last epoch
+        self._odometer: _PendingOdometer | None = None  # `odometer_m`'s sums of those rows
         self._log: list[np.ndarray | list[float]] = []  # the strapdown's log since the epoch
         self._next_epoch = math.inf
         self._last_t: float | None = None
@@ -473,21 +473,21 @@ class FilterCore:
 
     def odometer_m(self, t: float) -> float:
         """The distance travelled at time ``t``: `distance_m` (at the last epoch) plus the
-        samples since, by the epoch's own trapezoid of |wheel speed| (`travelled`; the same
+        samples since, by the epoch's own trapezoid of |wheel speed| (`travelled`'s; the same
         bits the next epoch's trajectory gives them), the newest speed carried on to ``t``.
         A pose between epochs, or two cores whose epochs lie samples apart, at one time."""
-        distance, speed, last = self._distance, self._speed, self._epoch_t
-        if self._rows and self.nav is not None:
-            rows = self._pending_rows()
-            t_rows = rows[:, SAMPLE_T]
-            dt = np.empty(len(t_rows))
-            dt[0] = t_rows[0] - last
-            np.subtract(t_rows[1:], t_rows[:-1], out=dt[1:])
-            speeds = wheel_speed(self.nav.corrected_gyro(rows), self._axle,
-                                 self.config.wheel_radius_m)
-            distance = float(travelled(dt, speeds, speed, distance)[-1])
-            speed, last = float(speeds[-1]), float(t_rows[-1])
-        return distance + abs(speed) * (t - last)
+        if not self._rows or self.nav is None:
+            return self._distance + abs(self._speed) * (t - self._epoch_t)
+        odo, nav = self._odometer, self.nav
+        bias, scale = nav.bias6[:3].tolist(), nav.scale6[:3].tolist()
+        if odo is None or (odo.epoch_t, odo.bias, odo.scale) != (self._epoch_t, bias, scale):
+            # a new epoch, or a correction from outside (`core.dual`): the next epoch sums
+            # all these rows with the gyro correction of then, so do they here
+            odo = self._odometer = _PendingOdometer(self._epoch_t, abs(self._speed), bias,
+                                                    scale, self._axle.tolist(),
+                                                    self.config.wheel_radius_m)
+        odo.take(self._rows)
+        return (self._distance + odo.total) + odo.speed * (t - odo.last_t)
 
     def set_wheel_radius(self, radius_m: float) -> None:
         """Take a new wheel radius (an estimate from outside, `core.dual`) from now on."""
@@ -660,4 +660,55 @@ def _to_trajectory(table: np.ndarray) -> Trajectory:
     return Trajectory.from_array(table[:, OUT_POSE], table[:, OUT_STD])
 
 
+class _PendingOdometer:
+    """The trapezoid of |wheel speed| over the rows since an epoch, kept from one
+    `FilterCore.odometer_m` call to the next: only the rows new since the last call are
+    summed (a pose at 50 Hz: four rows, not up to a hundred through numpy, which cost the
+    daemon 0.5 % of a core with cold caches). Python floats in the order of `travelled`'s numpy
+    operations: the same bits as the next epoch's trajectory gives these rows."""
+
+    def __init__(self, epoch_t: float, speed0: float, bias: list[float], scale: list[float],
+                 axle: list[float], radius: float) -> None:
+        self.epoch_t = epoch_t
+        self.bias, self.scale, self.axle, self.neg_r = bias, scale, axle, -radius
+        self.count = 0
+        self.total = 0.0
+        """Sum of the steps' distances so far (`travelled`'s cumulative sum)."""
+        self.speed = speed0
+        """|speed| of the newest row taken (the epoch's before any)."""
+        self.last_t = epoch_t
+        self._speed0 = speed0
+        self._first: tuple[float, float] = (0.0, 0.0)  # |speed| and step of the first row
+
+    def take(self, parts: list[np.ndarray | list[float]]) -> None:
+        """Sum the rows of ``parts`` (the core's pending rows) beyond those taken."""
+        skip = self.count
+        for part in parts:
+            n = len(part) // SAMPLE_LEN if isinstance(part, list) else len(part)
+            if skip >= n:
+                skip -= n
+                continue
+            if isinstance(part, list):
+                for i in range(skip, n):
+                    self._row(part[i * SAMPLE_LEN:i * SAMPLE_LEN + 4])
+            else:
+                for row in part[skip:, :4].tolist():
+                    self._row(row)
+            skip = 0
+
+    def _row(self, row: list[float]) -> None:
+        b, s, a = self.bias, self.scale, self.axle
+        cur = abs(self.neg_r * ((row[1] - b[0]) / s[0] * a[0] + (row[2] - b[1]) / s[1] * a[1]
+                                + (row[3] - b[2]) / s[2] * a[2]))
+        dt = row[0] - self.last_t
+        if self.count == 0:  # its step is its own while it is alone, the second's after
+            self._first = (cur, dt)
+            self.total = ((self._speed0 + cur) * 0.5) * dt
+        elif self.count == 1:
+            self.total = ((self._speed0 + self._first[0]) * 0.5) * dt
+            self.total += ((self._first[0] + cur) * 0.5) * dt
+        else:
+            self.total += ((self.speed + cur) * 0.5) * dt
+        self.count += 1
+        self.speed, self.last_t = cur, row[0]
 
