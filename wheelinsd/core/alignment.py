@@ -159,10 +159,7 @@ class Aligner:
                 return self._done(data, np.empty((0, rows.shape[1])))
             return None
         if self._static:
-            static = np.concatenate(self._static)
-            if np.isfinite(batch_mean_std(static[:, SAMPLE_GYRO])).all():
-                return self._done(static, rows)
-            self._static = []  # too short to say what the gyro bias is: wait for another
+            return self._done(np.concatenate(self._static), rows)
         self._note_quietest(rows)
         return None
 
