@@ -1,11 +1,12 @@
-"""Helpers shared by the stream tests: a health message to publish, and waiting on a condition
-inside an event loop."""
+"""Helpers shared by the stream tests: a health message to publish, waiting on a condition
+inside an event loop, and a Foxglove viewer's frames while a daemon runs."""
 
 from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from typing import Any
 
 from wheelinsd.outputs import stream
 
@@ -25,3 +26,17 @@ async def until(predicate: Callable[[], object], timeout: float = 3.0) -> None:
     while not predicate():
         assert time.monotonic() < deadline, "condition not reached"
         await asyncio.sleep(0.005)
+
+
+async def frames_while(ws: Any, run: asyncio.Task) -> AsyncIterator[str | bytes]:
+    """The frames a WebSocket (`websockets`) client receives until the daemon's ``run`` ends or
+    the server closes the connection (a receive waits at most 0.5 s, to look at ``run``)."""
+    import websockets
+
+    while not run.done():
+        try:
+            yield await asyncio.wait_for(ws.recv(), 0.5)
+        except TimeoutError:
+            continue
+        except websockets.ConnectionClosed:
+            return

@@ -31,6 +31,7 @@ import sys
 
 import numpy as np
 import pytest
+from stream_helpers import frames_while
 
 from wheelinsd.core.dual import SIDES
 from wheelinsd.daemon import config as daemon_config
@@ -74,13 +75,7 @@ async def watch_foxglove(pipeline, sink) -> tuple[dict, dict, set]:
     by_sub: dict[int, str] = {}
     async with websockets.connect(f"ws://127.0.0.1:{sink.port}",
                                   subprotocols=[SUBPROTOCOL]) as ws:
-        while not run.done():
-            try:
-                data = await asyncio.wait_for(ws.recv(), 0.5)
-            except TimeoutError:
-                continue
-            except websockets.ConnectionClosed:
-                break
+        async for data in frames_while(ws, run):
             if isinstance(data, str):
                 op = json.loads(data)
                 if op["op"] == "advertise":

@@ -17,6 +17,7 @@ websockets = pytest.importorskip("websockets", reason="websockets is not install
 pytest.importorskip("google.protobuf", reason="protobuf is not installed (extra [test])")
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
+from stream_helpers import frames_while  # noqa: E402
 
 from wheelinsd.client import Client  # noqa: E402
 from wheelinsd.daemon import config as daemon_config  # noqa: E402
@@ -74,13 +75,7 @@ async def watch(pipeline: Pipeline, topics: list[str]):
             {"id": k, "channelId": c["id"]} for k, c in subscriptions.items()]}))
         decoders = {k: protobuf_class(c) if c["encoding"] == "protobuf" else None
                     for k, c in subscriptions.items()}
-        while not run.done():
-            try:
-                data = await asyncio.wait_for(ws.recv(), 0.5)
-            except TimeoutError:
-                continue
-            except websockets.ConnectionClosed:
-                break
+        async for data in frames_while(ws, run):
             if isinstance(data, str):
                 continue
             assert data[0] == 1  # message data
