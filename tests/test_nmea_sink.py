@@ -269,9 +269,13 @@ async def _pty(path, unread: int):
     await sink.start(loop)
     device = os.readlink(path)
     assert device.startswith("/dev/pts/")
+    last_flush = -1  # the epoch whose send found the queue full and flushed it
     for i in range(unread + 1):  # nobody reads yet
         p = pose(i * 0.02, north=float(i))
+        flushed = sink.transport.flushed
         sink.pose(p, T0 + i * 20_000_000)
+        if sink.transport.flushed != flushed:
+            last_flush = i
     last = expected_epoch(sink, p, T0 + unread * 20_000_000)
     fd = os.open(path, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
     data = bytearray()
@@ -282,23 +286,29 @@ async def _pty(path, unread: int):
     os.close(fd)
     info = sink.describe()
     await sink.close()
-    return bytes(data), info, device
+    return bytes(data), info, device, last_flush
 
 
 def test_pty_carries_sentences_and_the_symlink_goes_at_close(tmp_path):
     path = tmp_path / "nmea"
-    data, info, device = run(_pty(path, 0))
+    data, info, device, _ = run(_pty(path, 0))
     (gga, *_rest) = lines(data)
     assert gga.gps_qual == 6 and info["device"] == device and info["sent"] == 1
     assert not path.exists() and not path.is_symlink()
 
 
 def test_pty_nobody_reading_drops_old_epochs_and_a_late_reader_gets_current_ones(tmp_path):
-    data, info, _ = run(_pty(tmp_path / "nmea", 2000))
+    unread = 2000
+    data, info, _, last_flush = run(_pty(tmp_path / "nmea", unread))
     parsed = lines(data)  # every line whole, checksums right, ending with the newest epoch
     assert info["dropped"] > 0 and info["flushed"] > 0 and info["pending_bytes"] <= 16384
-    assert 5 <= len(parsed) < 5 * 100  # what queued since the last flush, not 2000 epochs
-    assert parsed[0].sentence_type == "GGA"
+    # Exactly the epochs sent since the last flush, in order: none older (the terminal's
+    # queue of old epochs went), none lost. How many that is depends on the kernel's queue.
+    gga = [m for m in parsed if m.sentence_type == "GGA"]
+    assert 0 < last_flush < unread and parsed[0].sentence_type == "GGA"
+    assert len(gga) == unread - last_flush and len(parsed) == 5 * len(gga)
+    lats = [m.latitude for m in gga]
+    assert lats == sorted(lats) and lats[0] < lats[-1]
 
 
 def test_pty_path_rules(tmp_path):
@@ -311,7 +321,7 @@ def test_pty_path_rules(tmp_path):
         run(_pty(tmp_path / "no" / "nmea", 0))
     stale = tmp_path / "stale"
     stale.symlink_to("/dev/pts/999999")  # left by a run that crashed
-    data, _, device = run(_pty(stale, 0))
+    data, _, device, _ = run(_pty(stale, 0))
     assert lines(data)[0].gps_qual == 6 and device != "/dev/pts/999999"
 
 
