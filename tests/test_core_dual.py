@@ -9,7 +9,7 @@ import pytest
 
 from wheelinsd.analysis.metrics import evaluate
 from wheelinsd.core import FilterConfig
-from wheelinsd.core.dual import NA, AxleConfig, DualCore, _correct
+from wheelinsd.core.dual import NA, AxleConfig, DualCore, _correct, wheel_centre
 from wheelinsd.core.layout import N_MISALIGNED, N_STATES
 from wheelinsd.sim.two_wheels import SIDES, simulate_pair
 
@@ -131,12 +131,73 @@ def test_a_module_silent_for_30_s_leaves_the_pose_to_the_other_and_rejoins_witho
     assert core.counters["module_lost"] == 1 and core.counters["module_rejoined"] == 1
     assert core.status.value == "navigating"
     traj = core.trajectory()
-    step = np.hypot(np.diff(traj.north_m), np.diff(traj.east_m))
-    allowed = np.abs(traj.speed_mps[1:]) * np.diff(traj.t_s) + traj.std["std_north_m"][1:]
-    after = traj.t_s[1:] > 30.0  # from before the loss to after the rejoin (74.5 s)
-    assert np.all(step[after] <= allowed[after])
+    _no_jump(traj, 30.0)  # from before the loss to after the rejoin (74.5 s)
     m = evaluate(pair.truth, traj, segment_m=10.0)
     assert m["coverage_3sigma_pct"] >= 95.0 and m["final_error_m"] < 0.5
+
+
+def _no_jump(traj, after_s: float) -> None:
+    step = np.hypot(np.diff(traj.north_m), np.diff(traj.east_m))
+    allowed = np.abs(traj.speed_mps[1:]) * np.diff(traj.t_s) + traj.std["std_north_m"][1:]
+    after = traj.t_s[1:] > after_s
+    assert np.all(step[after] <= allowed[after])
+
+
+def test_a_module_that_starts_after_the_vehicle_moved_takes_its_state_from_the_other():
+    """The left module's first sample comes 40 s into the drive (a link that connects late):
+    its core aligns at the next standstill from the configured start pose, stale by then, and
+    takes position and heading over from the right wheel through the axle. (Before, the axle
+    rows pulled the two together: 6 rejected and 3 forced updates, 18.6 m off at the end, 37 %
+    of the epochs within 3 sigma.)"""
+    pair = simulate_pair("stop-and-go", seed=0, duration=110.0)
+    samples = {s: pair.runs[s].samples() for s in SIDES}
+    samples["left"] = samples["left"][samples["left"][:, 0] >= 40.0]
+    core = DualCore({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m),
+                    record=True)
+    core.run(samples)
+    core.finish()
+    assert core.counters["constraint_updates"] > 100
+    assert core.counters["constraint_rejected"] == core.counters["constraint_forced"] == 0
+    assert core.status.value == "navigating"
+    traj = core.trajectory()
+    _no_jump(traj, 30.0)  # from before its first sample to after it joined (41 s)
+    m = evaluate(pair.truth, traj, segment_m=10.0)
+    assert m["coverage_3sigma_pct"] >= 95.0 and m["final_error_m"] < 0.5
+
+
+def test_both_wheels_start_with_one_heading_error_which_the_axle_does_not_average_away():
+    """Both cores start from one configured vehicle heading (each wheel centre placed a half
+    track across it), here 5 deg off with a 5 deg sigma: one error, not two. At rest nothing
+    observes it: the heading error is the same as from the true heading plus the 5 deg, and
+    the fused sigma stays above 4 deg (a single wheel's falls to 4.6 deg in 20 s, its gyro
+    seeing the earth's rate). With the cores' start errors taken as independent it was 2.4 deg
+    from the first fusion on: the axle rows averaged two copies of one error (and on WID
+    trial02, run from its truth's first moving stretch, 36 % of the epochs were within 3
+    sigma). On the move the error stays within 3 sigma."""
+    pair = simulate_pair("stop-and-go", seed=0, duration=60.0)
+    centre = [float(c[0]) for c in (pair.truth.north_m, pair.truth.east_m, pair.truth.down_m)]
+    truth = np.unwrap(np.radians(pair.truth.heading_deg))
+    runs = {}
+    for offset in (0.0, 5.0):
+        heading = float(pair.truth.heading_deg[0]) + offset
+        configs = {s: _config(pair.runs[s]).replace(
+            initial_heading_deg=heading, initial_heading_std_deg=5.0,
+            initial_position_m=tuple(wheel_centre(centre, heading, s, pair.track_width_m)))
+            for s in SIDES}
+        core = DualCore(configs, AxleConfig(pair.track_width_m), record=True)
+        core.run({s: pair.runs[s].samples() for s in SIDES})
+        core.finish()
+        traj = core.trajectory()
+        error = (traj.heading_deg - np.degrees(np.interp(traj.t_s, pair.truth.t_s, truth))
+                 + 180.0) % 360.0 - 180.0
+        runs[offset] = (traj.t_s, error, traj.std["std_heading_deg"])
+    t, error, sigma = runs[5.0]
+    moves = float(pair.truth.t_s[np.argmax(np.abs(pair.truth.speed_mps) > 0.01)])
+    rest = (t > 1.5) & (t < moves)
+    assert moves > 10.0 and rest.sum() > 1000
+    assert np.all(np.abs(error[rest] - runs[0.0][1][rest] - 5.0) < 0.05)
+    assert np.all(sigma[rest] > 4.0)
+    assert np.all(np.abs(error[t > 1.5]) < 3.0 * sigma[t > 1.5])
 
 
 def test_replay_and_batch_run_the_pair_as_compare_does(tmp_path, capsys):

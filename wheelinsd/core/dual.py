@@ -22,7 +22,10 @@ the stacked one 2 x 23). The constraint is gated like
 every update (the vertical row on its own); the corrections are fed back into both cores. The
 published pose is the axle centre: the combination of the centres each wheel implies (its own
 centre -/+ track / 2 along its lateral axis) with the least horizontal variance under the joint
-covariance, which gives the published sigma. A module without samples for longer than
+covariance, which gives the published sigma. Both cores start from one configured vehicle
+pose, so their initial position and heading errors are one error: the joint covariance starts
+with that correlation (`_join`); a wheel that aligns after the other has moved takes its state
+over from it through the axle instead. A module without samples for longer than
 `max_gap_s` leaves the pose to the other (status "degraded", reason ``module_lost:SIDE``); when
 it sends again a fresh core aligns at the next standstill and takes its state over from the
 other wheel through the axle (`_adopt`).
@@ -142,6 +145,12 @@ class DualCore:
         self._rejoined: dict[str, float] = {}  # side -> the time it rejoined
         self._lost_at: dict[str, float] = {}  # side -> its last sample before its last loss
         self._epochs_fused = {s: 0 for s in SIDES}
+        # Before both cores have started (aligned): each started one's map since its start and
+        # its update attempts and standstill updates then (did the vehicle move since?).
+        self._started: dict[str, FilterCore] = {}  # side -> the core whose start was seen
+        self._since: dict[str, np.ndarray] = {}
+        self._marks: dict[str, tuple[int, int]] = {}
+        self._valid_from: dict[str, float] = {}  # side -> its track's first valid time
         self._fused: list[tuple[float, ...]] = []  # (t, w_left, std n, e, d, heading deg)
         # The mean vehicle heading at the last fusion, cloned: value (rad), its covariance with
         # the joint state (44) carried by the same maps, its variance; and each wheel's travelled
@@ -220,6 +229,7 @@ class DualCore:
                 self.counters["module_lost"] += 1
                 self._dropped[s] = float(self.wheels[s].last_t)  # type: ignore[arg-type]
                 self._lost_at[s] = self._dropped[s]
+        self._join(lost)
         for s in sorted(self._rejoining):
             other = self.wheels["right" if s == "left" else "left"]
             if (self.wheels[s].core.nav is not None and other.core.nav is not None
@@ -247,10 +257,92 @@ class DualCore:
         self._set_status()
 
     def _adopt(self, side: str, other: _Wheel) -> None:
-        """A returned module's fresh core has aligned (at rest): move it to where the axle puts
-        it from the other wheel (its centre a track across the other's heading, the same
-        heading), with the other's position and heading variances plus the axle's, and let it
-        rejoin the fusion."""
+        """A returned module's fresh core has aligned (at rest): take its state over from the
+        other wheel (`_take_over`) and let it rejoin the fusion."""
+        w = self.wheels[side]
+        self._rejoined[side] = self._take_over(side, other)
+        self._rejoining.discard(side)
+        del self._dropped[side]
+        self._epochs_fused[side] = w.epochs
+        self.counters["module_rejoined"] += 1
+
+    def _join(self, lost: set[str]) -> None:
+        """The joint covariance from the cores' starts. Both cores start (align) from one
+        configured vehicle pose, so their initial position and heading errors are the same
+        error: when the second core starts while the first has not moved since its own start
+        (every epoch in between a standstill), the cross-covariance is that shared part,
+        Cov(x_L, x_R) = A_L C0 A_R^T with C0 the product of the two P0 standard deviations on
+        the position and heading entries (correlation 1) and A each core's map since its start
+        (`ErrorStateEKF.cross`). Left at zero, the axle rows would average two copies of one
+        heading error as if independent: a configured heading 5 deg off with a 5 deg sigma ran
+        with a fused heading sigma of half the single wheel's. When the first has moved, the
+        second's configured pose is stale (a module that connects after the drive began): its
+        state is taken over from the first through the axle (`_take_over`)."""
+        new = [s for s, w in self.wheels.items() if w.core.nav is not None
+               and self._started.get(s) is not w.core and s not in self._dropped]
+        for s in new:
+            core = self.wheels[s].core
+            self._started[s] = core
+            self._since[s] = np.eye(self._na)
+            self._marks[s] = _attempts(core)
+        if not new or len(self._since) < 2 or any(s in lost for s in self._since):
+            return
+        if len(new) == 1 and self._moved(SIDES[1 - SIDES.index(new[0])]):
+            s = new[0]
+            self._valid_from[s] = self._take_over(s, self.wheels[SIDES[1 - SIDES.index(s)]])
+        else:
+            self._start_jointly()
+        self._since.clear()
+        self._clone = None
+
+    def _start_jointly(self) -> None:
+        """Both cores started from one configured vehicle pose: the axle centre c and heading
+        psi, each wheel centre c -/+ track / 2 across psi. So both cores' start errors are one
+        error [dc, dpsi] seen through J_s: the position dc + s (track / 2) dlat/dpsi dpsi, the
+        heading dpsi (phi_D, as P0 takes it), each with the standard deviations of the core's
+        own P0, correlation 1 between the wheels. Each core's covariance gets the position-
+        heading coupling this implies, and the pair their cross-covariance, carried from the
+        starts to now by each core's map A since its start: P_s += A_s (J_s S_s J_s^T - P0_s)
+        A_s^T on the position and heading rows, C = A_L J_L S_LR J_R^T A_R^T. Without the
+        coupling the wheels' relative position would look known to the axle rows (both placed
+        from the same heading) and they would take the heading from it: trial02 from its
+        truth's first moving stretch (4.1 deg sigma) ran at 0.85 deg sigma with 3.4 deg of
+        error."""
+        half = 0.5 * self.axle.track_width_m
+        rows = [POS, POS + 1, POS + 2, ATT + 2]
+        maps, lifts, sigma = {}, {}, {}
+        for s, w in self.wheels.items():
+            ekf = w.core.ekf
+            maps[s] = ekf.take_cross() @ self._since[s]
+            g = _geometry(w.core)
+            J = np.zeros((self._na, 4))  # [x, k] from [dc (3), dpsi]
+            J[POS:POS + 3, :3] = np.eye(3)
+            J[POS:POS + 3, 3] = w.sign * half * np.array([-math.cos(g.heading),
+                                                           -math.sin(g.heading), 0.0])
+            J[ATT + 2, 3] = 1.0 / g.heading_row[2]  # dpsi = heading_row . phi
+            lifts[s] = J
+            sigma[s] = np.sqrt(np.diag(ekf.P0)[rows])
+        self.cross = maps["left"] @ (lifts["left"] * (sigma["left"] * sigma["right"])
+                                     ) @ lifts["right"].T @ maps["right"].T
+        joint = self._joint()
+        for i, s in enumerate(SIDES):
+            J = lifts[s]
+            delta = (J * sigma[s] ** 2) @ J.T
+            delta[np.ix_(rows, rows)] -= np.diag(sigma[s] ** 2)
+            block = slice(i * self._na, (i + 1) * self._na)
+            joint[block, block] += maps[s] @ delta @ maps[s].T
+        self._store(joint)
+
+    def _moved(self, side: str) -> bool:
+        """Whether ``side``'s core had an epoch other than a standstill since its start."""
+        attempts, standstills = _attempts(self.wheels[side].core)
+        a0, s0 = self._marks[side]
+        return attempts - a0 > standstills - s0
+
+    def _take_over(self, side: str, other: _Wheel) -> float:
+        """Move ``side``'s freshly aligned core to where the axle puts it from the other wheel
+        (its centre a track across the other's heading, the same heading), with the other's
+        position and heading variances plus the axle's; returns its time."""
         w = self.wheels[side]
         g_o, g_n = _geometry(other.core), _geometry(w.core)
         dx = np.zeros(self._n)
@@ -288,11 +380,9 @@ class DualCore:
         cross_n[rows, :] = J @ Po
         self.cross = cross_n if i_n == 0 else cross_n.T
         self._clone = None
-        self._rejoining.discard(side)
-        del self._dropped[side]
-        self._rejoined[side] = float(g_n.t)
-        self._epochs_fused[side] = w.epochs
-        self.counters["module_rejoined"] += 1
+        self._started[side] = w.core
+        self._since.clear()
+        return float(g_n.t)
 
     # -- the constraint ----------------------------------------------------------------------
 
@@ -302,6 +392,9 @@ class DualCore:
         ml = self.wheels["left"].core.ekf.take_cross()
         mr = self.wheels["right"].core.ekf.take_cross()
         self.cross = ml @ self.cross @ mr.T
+        for s, m in (("left", ml), ("right", mr)):
+            if s in self._since:
+                self._since[s] = m @ self._since[s]
         if self._clone is not None:
             value, c, var = self._clone
             self._clone = (value, np.concatenate([ml @ c[:self._na], mr @ c[self._na:]]), var)
@@ -632,6 +725,8 @@ class DualCore:
         est = {}
         for s, tr in tracks.items():
             est[s] = axle_centre_track(tr, t, self.wheels[s].sign * half, gap)
+            if s in self._valid_from:  # started late: its own track from where it took over
+                est[s]["ok"] &= t >= self._valid_from[s]
             if s in before:  # lost and back: the old core until the loss, the new one after
                 old = axle_centre_track(before[s], t, self.wheels[s].sign * half, gap)
                 old["ok"] &= t <= self._lost_at[s]
@@ -703,6 +798,12 @@ class _Geometry:
     arm: np.ndarray  # C_b^n l (the lever arm in n)
     heading: float  # vehicle heading (rad)
     heading_row: np.ndarray  # d heading / d phi (3)
+
+
+def _attempts(core: FilterCore) -> tuple[int, int]:
+    """A core's update attempts (accepted and rejected, one per epoch) and standstill updates."""
+    c = core.counters
+    return c["updates"] + c["rejected_updates"], c["standstill_updates"]
 
 
 def _geometry(core: FilterCore) -> _Geometry:

@@ -270,8 +270,11 @@ class ErrorStateEKF:
         self.cross: np.ndarray | None = None
         """With `track_cross`: the linear map (on [x, k], 22 x 22, or 24 x 24 with the
         misalignment states) that propagation and updates
-        applied to the error state since the owner last took it (`take_cross`); a filter fused
-        with another (`core.dual`) carries their cross-covariance with it."""
+        applied to the error state since the owner last took it (`take_cross`), or since
+        `start` when that came later; a filter fused with another (`core.dual`) carries their
+        cross-covariance with it."""
+        self.starts = 0
+        """How many times `start` drew the error from P0 (an aligning core: once)."""
 
     def track_cross(self) -> None:
         """Start recording the maps applied to the error state (see `cross`)."""
@@ -301,6 +304,9 @@ class ErrorStateEKF:
         P0[GYRO_BIAS, GYRO_BIAS] += np.diag(np.asarray(gyro_bias_std, dtype=float) ** 2)
         self.P0 = P0
         self.reset()
+        self.starts += 1
+        if self.cross is not None:  # the map from the start's error on (`cross`)
+            self.cross = np.eye(self.n + 1)
 
     def propagate(self, sums: np.ndarray, span: np.ndarray,
                   spin_sums: np.ndarray | None = None) -> None:
