@@ -269,6 +269,56 @@ def test_the_axle_distance_is_the_travelled_one_whatever_the_wheels_epochs(late)
     assert np.all(np.abs(got - want)[navigating] < 0.01 * want[navigating] + 0.1), late
 
 
+def test_a_module_that_connects_after_the_drive_began_joins_the_live_pose_without_a_jump():
+    """The left module's first sample arrives 40 s into the drive (its link connected late):
+    the live pose runs on the right wheel, the left aligns at the next standstill and takes
+    its state over from the right through the axle, and the published axle centre stays
+    within 3 sigma of the truth with no step beyond the speed over the pose interval plus the
+    sigma (its stale configured start had pulled the pose 18 m off)."""
+    from wheelinsd.core.axle_pose import AxlePose
+    from wheelinsd.core.dual import wheel_centre
+    from wheelinsd.daemon.merger import AxleMerger
+    from wheelinsd.daemon.pipeline import PoseSchedule
+    from wheelinsd.sim.two_wheels import simulate_pair
+
+    pair = simulate_pair("stop-and-go", seed=0, duration=80.0)
+    truth = pair.truth
+    heading = float(truth.heading_deg[0])
+    centre = [float(c[0]) for c in (truth.north_m, truth.east_m, truth.down_m)]
+    configs = {s: c.replace(initial_heading_deg=heading, initial_position_m=tuple(
+        wheel_centre(centre, heading, s, pair.track_width_m)))
+        for s, c in _pair_configs(pair).items()}
+    samples = {s: pair.runs[s].samples() for s in SIDES}
+    samples["left"] = samples["left"][samples["left"][:, 0] >= 40.0]
+    core = DualCore(configs, AxleConfig(pair.track_width_m))
+    axle = AxlePose(core)
+    poses = []
+    merger = AxleMerger(core, PoseSchedule(50.0).due, lambda: poses.append(axle.pose()))
+    right = samples["right"]
+    for k in range(0, len(right), 20):  # 0.1 s chunks; the left's from its first sample on
+        merger.push("right", right[k:k + 20].tolist())
+        rows = samples["left"]
+        rows = rows[(rows[:, 0] >= right[k, 0]) & (rows[:, 0] < right[min(k + 20, len(right) -
+                                                                            1), 0])]
+        if len(rows):
+            merger.push("left", rows.tolist())
+        merger.release()
+    merger.finished.update(dict.fromkeys(SIDES, True))
+    merger.release()
+    assert core.counters["constraint_updates"] > 50 and core.counters["constraint_forced"] == 0
+    nav = [p for p in poses if str(p.status) != "aligning"]
+    t = np.array([p.t_s for p in nav])
+    assert t[-1] > 75.0 and str(nav[-1].status) == "navigating"
+    north, east = np.array([p.north_m for p in nav]), np.array([p.east_m for p in nav])
+    dn = north - np.interp(t, truth.t_s, truth.north_m)
+    de = east - np.interp(t, truth.t_s, truth.east_m)
+    sn, se = np.array([p.std_north_m for p in nav]), np.array([p.std_east_m for p in nav])
+    assert np.all(np.abs(dn) < 3.0 * sn + 0.02) and np.all(np.abs(de) < 3.0 * se + 0.02)
+    speed = np.abs([p.speed_mps for p in nav])
+    step = np.hypot(np.diff(north), np.diff(east))
+    assert np.all(step <= speed[1:] * np.diff(t) + sn[1:] + 0.01)
+
+
 def _vehicle_toml(tmp_path, silence: str) -> str:
     src = "simpair://stop-and-go/{side}?seed=0&speed=6&duration=46"
     return f"""
