@@ -127,17 +127,13 @@ def test_a_single_device_capture_is_not_a_pair(tmp_path, pair):
 
 
 def test_single_stream_readers_refuse_a_pair_naming_the_file(pair, tmp_path, capsys):
-    """calibrate reads one stream; the daemon's replay source replays one module: each
-    refuses a capture of two modules with exit 2 and a line naming the file (inspect reports
-    one per module: tests/test_export_dual.py)."""
+    """The daemon's replay source replays one module: it refuses a capture of two modules
+    with exit 2 and a line naming the file (inspect reports one per module:
+    tests/test_export_dual.py; calibrate one per module: tests/test_calibrate_dual.py)."""
     from wheelinsd.cli import main
-    from wheelinsd.io.trajectory_files import write_csv
 
-    cap, truth = tmp_path / "pair.wcap", tmp_path / "truth.csv"
+    cap = tmp_path / "pair.wcap"
     write_pair_capture(pair, cap)
-    write_csv(truth, pair.truth)
-    assert main(["calibrate", "radius", str(cap), "--truth", str(truth)]) == 2
-    assert f"{cap}: at offset 8: holds 2 devices" in capsys.readouterr().err
     assert main(["run", "--source", f"replay://{cap}"]) == 2
     assert "holds 2 modules' streams" in capsys.readouterr().err
 

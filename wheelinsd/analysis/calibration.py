@@ -74,11 +74,28 @@ def wheel_rotation(samples: np.ndarray, bias: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt)])
 
 
+def wheel_distance(truth: Trajectory, offset_m: float) -> np.ndarray:
+    """The distance rolled by a wheel centre ``offset_m`` to the right (negative: left) of the
+    truth's point across its heading, on a rigid axle: s_w = s - offset (psi - psi_0), psi the
+    truth's unwrapped heading (positive turning right, NED). In a turn the outer wheel rolls
+    farther: a right turn shortens the right wheel's path (docs: `wheelinsd.sim.two_wheels`).
+
+    The heading column must be a heading at rest too (a simulator's; a GNSS truth holds its
+    last course while it stands, so its stops add nothing): a turn on the spot is real wheel
+    travel here. ``offset_m = 0`` is the truth's own distance, unchanged."""
+    if offset_m == 0.0:
+        return truth.distance_m
+    psi = np.unwrap(np.radians(truth.heading_deg))
+    return truth.distance_m - offset_m * (psi - psi[0])
+
+
 def wheel_radius(
-    samples: np.ndarray, truth: Trajectory, segment_m: float = 100.0
+    samples: np.ndarray, truth: Trajectory, segment_m: float = 100.0, offset_m: float = 0.0
 ) -> RadiusEstimate:
     """Radius = reference distance / integrated wheel rotation over the overlap; the uncertainty
-    is the standard error of the radii of consecutive `segment_m` pieces of the drive."""
+    is the standard error of the radii of consecutive `segment_m` pieces of the drive. The
+    reference distance is that of a wheel centre ``offset_m`` to the right of the truth's point
+    (`wheel_distance`; 0: the truth's own, a one-wheel capture's)."""
     bias = static_bias(samples)
     t = samples[:, 0]
     inside = (t >= truth.t_s[0]) & (t <= truth.t_s[-1])
@@ -88,7 +105,7 @@ def wheel_radius(
             f"{t[-1]:.1f} s) do not overlap in time"
         )
     theta = wheel_rotation(samples, bias)[inside]
-    dist = np.interp(t[inside], truth.t_s, truth.distance_m)
+    dist = np.interp(t[inside], truth.t_s, wheel_distance(truth, offset_m))
     total_d, total_theta = dist[-1] - dist[0], theta[-1] - theta[0]
     if total_d < segment_m:
         raise UserError(f"the drive is {total_d:.1f} m, shorter than one {segment_m:g} m segment")
@@ -98,7 +115,9 @@ def wheel_radius(
             " the b x axis points to the left (check the chip orientation)"
         )
     marks = dist[0] + segment_m * np.arange(int(total_d // segment_m) + 1)
-    idx = np.searchsorted(dist, marks)
+    # a wheel's own distance may step back a little (heading noise in a turn): the pieces end
+    # where it first reaches each mark (for a distance that never goes back, the same indices)
+    idx = np.searchsorted(np.maximum.accumulate(dist), marks)
     idx[-1] = min(idx[-1], len(dist) - 1)
     radii = [
         float((dist[b] - dist[a]) / (theta[b] - theta[a]))

@@ -12,13 +12,17 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wheelinsd.core.config import FilterConfig
 from wheelinsd.core.dual import SIDES, AxleConfig, DualCore, axle_centre_track, wheel_centre
-from wheelinsd.io.modules import MultiCapture
+from wheelinsd.io.modules import ModuleData, MultiCapture
 from wheelinsd.trajectory import STD_COLUMNS, Trajectory, initial_from_truth, wrap_deg
+
+if TYPE_CHECKING:
+    from wheelinsd.io.installation import Resolved
 
 SingleRun = Callable[[np.ndarray, dict], tuple[Trajectory, dict]]
 
@@ -178,15 +182,23 @@ def module_tables(multi: MultiCapture, configs: list[str], settings: list[str]
                   ) -> dict[str, dict]:
     """Each module's [filter] table: its own installation record in the capture, under the
     `--config` files and `--set` settings (which apply to both wheels); reported per module."""
+    resolved = module_installations(multi, configs, settings)
+    return {m.side: resolved[m.name].table for m in multi.modules}
+
+
+def module_installations(multi: MultiCapture, configs: list[str], settings: list[str],
+                         modules: list[ModuleData] | None = None) -> dict[str, Resolved]:
+    """The installation of each of ``modules`` (default: all) by name, as `module_tables`
+    resolves it; checked and reported per module, then the track width."""
     from wheelinsd.io.installation import for_capture
 
-    tables = {}
-    for m in multi.modules:
+    out = {}
+    for m in multi.modules if modules is None else modules:
         resolved = for_capture(m.data, configs, settings)
         resolved.config()
         print(f"{m.name} ({m.side}):", file=sys.stderr, end=" ")
         resolved.report()
-        tables[m.side] = resolved.table
+        out[m.name] = resolved
     print(f"track width {multi.track_width_m:g} m ({multi.track_from})", file=sys.stderr)
-    return tables
+    return out
 
