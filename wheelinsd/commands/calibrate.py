@@ -38,7 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r = what.add_parser("radius", help="wheel radius from a reference distance",
                         description="Radius = reference distance / integrated x-gyro rotation "
                         "(bias from the static start); uncertainty from SEGMENT-metre pieces. "
-                        "Also prints the mounting angles seen in the data.")
+                        "Also prints the mounting angles seen in the data. A capture of two "
+                        "modules is calibrated per module, each against its own wheel centre's "
+                        "path (the truth moved a half track to its side).")
     r.add_argument("capture", metavar="RECORDING",
                    help="recording of a drive that starts at a standstill: " + INPUT_HELP)
     r.add_argument("--truth", metavar="TRUTH.csv",
@@ -52,7 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         description="Mounting angles (paper eq. 3): the wheel's rotation axis "
                         "seen in the IMU frame while rolling gives the pitch and heading of the "
                         "IMU relative to the wheel (roll about the axle is not observable). "
-                        "Needs a static start (for the gyro bias) and some rolling.")
+                        "Needs a static start (for the gyro bias) and some rolling. A capture of "
+                        "two modules is calibrated per module.")
     m.add_argument("capture", metavar="RECORDING",
                    help="recording with some rolling: " + INPUT_HELP)
     m.add_argument("--json", action="store_true", help="print one JSON object")
