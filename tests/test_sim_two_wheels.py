@@ -159,3 +159,60 @@ def test_read_pair_tells_a_pair_from_every_other_input(pair, tmp_path, capsys):
     assert read_pair(raw, str(cap)) is None  # a forced format reads the file as that format
     assert main(["replay", str(cap), "--imu", "IMU2"]) == 2
     assert "--imu: not an option of a capture of several modules" in capsys.readouterr().err
+
+
+def test_sim_pair_writes_the_two_module_capture_and_the_axle_truth(tmp_path, capsys):
+    """`wheelinsd sim SCENARIO --pair` is `simulate_pair` + `write_pair_capture` from the
+    command line: the capture's modules and track width, the truth the axle centre (the same
+    bits as the library's), and `compare` runs the fused axle beside each wheel on it."""
+    import json
+
+    from wheelinsd.cli import main
+    from wheelinsd.io.trajectory_files import read_csv
+
+    cap, truth = tmp_path / "pair.wcap", tmp_path / "truth.csv"
+    assert main(["sim", "loops", "--pair", "--seed", "3", "--duration", "45", "--track-width",
+                 "0.5", "--out", str(cap), "--truth", str(truth)]) == 0
+    assert "loops pair:" in capsys.readouterr().err
+    want = simulate_pair("loops", seed=3, duration=45.0, track_width_m=0.5)
+    multi = load_modules(cap)
+    assert [m.side for m in multi.modules] == ["left", "right"]
+    assert multi.track_width_m == 0.5
+    for m in multi.modules:  # through the wire codes and back: equal to the last bits
+        assert np.allclose(m.data.kept_samples(), want.runs[m.side].samples(), rtol=0.0,
+                           atol=1e-12)
+    got = read_csv(truth)  # the CSV's 9 significant digits
+    assert got.distance_m[-1] > 20.0
+    for column in ("north_m", "east_m", "heading_deg", "distance_m"):
+        assert np.allclose(getattr(got, column), getattr(want.truth, column), rtol=1e-8,
+                           atol=1e-9), column
+    capsys.readouterr()
+    assert main(["compare", str(cap), "--truth", str(truth), "--model", "velocity",
+                 "--segment", "5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)["velocity"]
+    assert sorted(result["wheels"]) == ["left", "right"]
+    assert result["coverage_3sigma_pct"] >= 95.0
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--chips", "2"], "--chips: not with --pair"),
+    (["--radius", "0.1"], "--radius: not with --pair"),
+    (["--format", "raw"], "--format: not with --pair (a raw dump holds one link)"),
+    (["--track-width", "9"], "--track-width: 9.0 m is not valid"),
+])
+def test_sim_pair_refuses_what_a_pair_does_not_take(tmp_path, capsys, extra, message):
+    from wheelinsd.cli import main
+
+    args = ["sim", "loops", "--pair", "--out", str(tmp_path / "p.wcap"), "--truth",
+            str(tmp_path / "t.csv"), *extra]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "p.wcap").exists()
+
+
+def test_track_width_is_refused_without_pair(tmp_path, capsys):
+    from wheelinsd.cli import main
+
+    assert main(["sim", "loops", "--track-width", "1", "--out", str(tmp_path / "p.cap"),
+                 "--truth", str(tmp_path / "t.csv")]) == 2
+    assert "--track-width: only with --pair" in capsys.readouterr().err

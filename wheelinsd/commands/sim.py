@@ -73,7 +73,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "fragment=ble:20,jitter=2ms")
     p.add_argument("--format", choices=("capture", "raw"), default="capture",
                    help="capture (default) or raw")
+    p.add_argument("--pair", action="store_true",
+                   help="a vehicle with a module on each rear wheel (docs/simulator.md, \"Two "
+                   "wheels\"): one capture of both links, the truth the rear-axle centre; "
+                   "the modules are the scenario's default pair (--radius, --lever-arm, "
+                   "--mounting, --chips do not apply)")
+    p.add_argument("--track-width", type=float, metavar="M",
+                   help="with --pair: between the wheel centres, m, 0.1..5 (default: 0.4 on the "
+                   "robot scenarios, 1.5 on car-drive)")
     p.set_defaults(func=run)
+
+
+_SINGLE_ONLY = {"--chips": ("chips", 1), "--radius": ("radius", None),
+                "--lever-arm": ("lever_arm", "-0.015,0.005,0.005"),
+                "--mounting": ("mounting", "0,0"), "--format": ("format", "capture")}
+"""Options a pair does not take (its modules are `two_wheels.default_modules`), and their
+defaults: given otherwise, they are refused rather than ignored."""
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +99,10 @@ def run(args: argparse.Namespace) -> int:
 
     check_outputs({"--out": args.out, "--truth": args.truth})
     parse_faults(args.faults)
+    if args.pair:
+        return run_pair(args)
+    if args.track_width is not None:
+        raise UserError("--track-width: only with --pair (a vehicle with two modules)")
     options = {"scenario": "SCENARIO", "chips": "--chips", "grade": "--grade",
                "radius": "--radius", "lever_arm": "--lever-arm", "mounting_deg": "--mounting",
                "rate_hz": "--rate", "imu_sample": "--imu-sample"}
@@ -115,4 +134,41 @@ def run(args: argparse.Namespace) -> int:
         f"{counts.bytes_out} bytes -> {args.out}, truth -> {args.truth}",
         file=sys.stderr,
     )
+    return 0
+
+
+def run_pair(args: argparse.Namespace) -> int:
+    """`sim --pair`: both rear wheels' modules in one capture (two devices), the axle centre's
+    truth; prints one summary line."""
+    from wheelinsd.sim.files import write_truth
+    from wheelinsd.sim.two_wheels import SIDES, simulate_pair, write_pair_capture
+
+    for option, (dest, default) in _SINGLE_ONLY.items():
+        if getattr(args, dest) != default:
+            why = ("a raw dump holds one link" if option == "--format" else "the pair's "
+                   "modules are the scenario's default pair, docs/simulator.md \"Two wheels\"")
+            raise UserError(f"{option}: not with --pair ({why})")
+    step = Steps("sim", 3)
+    step("simulating")
+    try:
+        pair = simulate_pair(args.scenario, seed=args.seed, duration=args.duration,
+                             track_width_m=args.track_width, grade=args.grade,
+                             rate_hz=args.rate, imu_sample=args.imu_sample)
+    except UserError as exc:
+        key = str(exc).split(":", 1)[0]
+        names = {"scenario": "SCENARIO", "track width": "--track-width", "grade": "--grade",
+                 "rate_hz": "--rate", "imu_sample": "--imu-sample"}
+        if key in names:
+            raise UserError(f"{names[key]}{str(exc)[len(key):]}") from None
+        raise
+    step("writing the capture")
+    write_pair_capture(pair, args.out, args.batch, dict.fromkeys(SIDES, args.faults))
+    step("writing the truth")
+    write_truth(pair, args.truth)
+    step.close()
+    radii = ", ".join(f"{s} {pair.modules[s].radius:.4f} m" for s in SIDES)
+    print(f"{args.scenario} pair: {len(pair.truth.t_s)} samples per module, "
+          f"{pair.truth.t_s[-1]:.1f} s, {pair.truth.distance_m[-1]:.1f} m (axle centre), track "
+          f"{pair.track_width_m:g} m, radii {radii} -> {args.out}, truth -> {args.truth}",
+          file=sys.stderr)
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_protocol import CaptureWriter
 from wheelinsd.errors import UserError
@@ -10,6 +11,9 @@ from wheelinsd.io import installation
 from wheelinsd.io.trajectory_files import write_csv
 from wheelinsd.sim.simulator import SimRun
 from wheelinsd.sim.transport import HOST_T0_NS, FaultCounts
+
+if TYPE_CHECKING:
+    from wheelinsd.sim.two_wheels import TwoWheelRun
 
 CAPTURE_CREATED_NS = 1_700_000_000_000_000_000
 """Fixed creation time in simulated captures, so a seed always gives the same file."""
@@ -57,8 +61,8 @@ def write_capture(run: SimRun, out: Path, fmt: str = "capture", faults: str = ""
     return stream.counts
 
 
-def write_truth(run: SimRun, path: Path) -> None:
-    """Write the truth trajectory CSV (docs/formats.md)."""
+def write_truth(run: SimRun | TwoWheelRun, path: Path) -> None:
+    """Write the truth trajectory CSV (docs/formats.md): a run's, or a pair's axle centre."""
     try:
         write_csv(path, run.truth)
     except OSError as exc:
