@@ -71,7 +71,8 @@ def test_gpsd_reports_our_positions(tmp_path):
     config = tmp_path / "wheelinsd.toml"
     config.write_text(f'[origin]\nlat_deg = {ORIGIN.lat_deg}\nlon_deg = {ORIGIN.lon_deg}\n'
                       f'height_m = {ORIGIN.height_m}\n'
-                      f'[nmea]\nuri = "pty://{link}"\nrate_hz = 5\ngeoid_separation_m = 30.0\n')
+                      f'[nmea]\nuri = "pty://{link}"\nrate_hz = 5\ngeoid_separation_m = 30.0\n'
+                      '[filter]\ninitial_heading_deg = 0.0\n')  # sim://straight: due north
     daemon = subprocess.Popen(
         [sys.executable, "-m", "wheelinsd", "run", "--config", str(config), "--source",
          "sim://straight?speed=4&duration=12", "--no-record", "--rate", "10",

@@ -16,6 +16,7 @@ from wheelinsd.errors import ConfigError, UserError
 from wheelinsd.geodesy import Origin
 from wheelinsd.outputs.byte_transports import parse_uri
 from wheelinsd.outputs.nmea import NmeaSink
+from wheelinsd.schema.status import HeadingReference
 
 pynmea2 = pytest.importorskip("pynmea2", reason="pynmea2 (the test extra) is not installed")
 
@@ -54,6 +55,13 @@ class Recording:
 
     def describe(self) -> dict[str, object]:
         return {}
+
+
+def place(sink: NmeaSink) -> None:
+    """Give the sink what the daemon gives it with `[origin]` and `[filter] initial_heading_deg`
+    (without a heading reference it sends nothing: tests/test_geodetic_heading.py)."""
+    sink.set_origin(ORIGIN)
+    sink.set_heading_reference(HeadingReference.CONFIGURED)
 
 
 def recording_sink(**table: object) -> tuple[NmeaSink, Recording]:
@@ -132,7 +140,7 @@ def test_without_an_origin_nothing_is_sent_and_describe_says_why():
     info = sink.describe()
     assert info["state"] == "no_origin" and "origin" in str(info["reason"])
     assert info["withheld_no_origin"] == 10 and info["origin"] is None
-    sink.set_origin(ORIGIN)
+    place(sink)
     sink.pose(pose(5.0, north=100.0, east=-50.0), time.time_ns())
     (gga, rmc, vtg, hdt, gst) = lines(rec.sent[0])
     lat, lon, _ = ORIGIN.to_geodetic(100.0, -50.0, 0.0)
@@ -142,7 +150,7 @@ def test_without_an_origin_nothing_is_sent_and_describe_says_why():
 
 def test_rate_grid_on_device_time_and_status_changes_at_once():
     sink, rec = recording_sink(rate_hz=1.0)
-    sink.set_origin(ORIGIN)
+    place(sink)
     statuses = ["aligning"] * 50 + ["navigating"] * 100 + ["stale"] + ["navigating"] * 99
     for i, status in enumerate(statuses):
         sink.pose(pose(i * 0.02, status), 1_765_843_200_000_000_000 + i * 20_000_000)
@@ -155,7 +163,7 @@ def test_rate_grid_on_device_time_and_status_changes_at_once():
 
 def test_degraded_is_a_warning_and_fields_follow_the_pose():
     sink, rec = recording_sink(geoid_separation_m=12.5, talker="GP")
-    sink.set_origin(ORIGIN)
+    place(sink)
     sink.pose(pose(0.0, "degraded", down_m=-2.0), 1_765_843_200_000_000_000)
     msgs = {m.sentence_type: m for m in lines(rec.sent[0])}
     assert msgs["RMC"].status == "V" and msgs["RMC"].mode_indicator == "E"
@@ -169,7 +177,7 @@ def test_degraded_is_a_warning_and_fields_follow_the_pose():
 
 def test_standstill_gives_no_course():
     sink, rec = recording_sink()
-    sink.set_origin(ORIGIN)
+    place(sink)
     sink.pose(pose(0.0, vn=0.03, ve=0.0), 1_765_843_200_000_000_000)  # below 2 sigma (0.1)
     msgs = {m.sentence_type: m for m in lines(rec.sent[0])}
     assert msgs["RMC"].true_course is None and msgs["VTG"].true_track is None
@@ -180,7 +188,7 @@ async def _udp_round_trip():
     receiver.bind(("127.0.0.1", 0))
     receiver.settimeout(10)
     sink = NmeaSink.from_config({"uri": f"udp://127.0.0.1:{receiver.getsockname()[1]}"})
-    sink.set_origin(ORIGIN)
+    place(sink)
     await sink.start(asyncio.get_running_loop())
     sink.pose(pose(0.0), time.time_ns())
     data = receiver.recv(2048)
@@ -218,7 +226,7 @@ def drain(sock: socket.socket, into: bytearray) -> None:
 async def _tcp_clients():
     loop = asyncio.get_running_loop()
     sink = NmeaSink.from_config({"uri": "tcp://127.0.0.1:0", "rate_hz": 50.0})
-    sink.set_origin(ORIGIN)
+    place(sink)
     await sink.start(loop)
     host, port = sink.transport.address
     assert host == "127.0.0.1"
@@ -265,7 +273,7 @@ def test_tcp_many_clients_a_stalled_one_loses_epochs_the_other_gets_every_one():
 async def _pty(path, unread: int):
     loop = asyncio.get_running_loop()
     sink = NmeaSink.from_config({"uri": f"pty://{path}", "rate_hz": 50.0})
-    sink.set_origin(ORIGIN)
+    place(sink)
     await sink.start(loop)
     device = os.readlink(path)
     assert device.startswith("/dev/pts/")

@@ -124,9 +124,10 @@ def test_daemon_takes_the_origin_at_run_time_only_when_allowed(tmp_path, capsys,
     nmea.bind(("127.0.0.1", 0))
     publish = free_udp_port()
     config = tmp_path / "w.toml"
+    # the start heading given (sim://straight starts due north): only the origin is missing
     config.write_text(f"[control]\nallow_set_origin = {'true' if allowed else 'false'}\n"
                       f'[nmea]\nuri = "udp://127.0.0.1:{nmea.getsockname()[1]}"\n'
-                      "rate_hz = 10\n")
+                      "rate_hz = 10\n[filter]\ninitial_heading_deg = 0.0\n")
     daemon = subprocess.Popen(
         [sys.executable, "-m", "wheelinsd", "run", "--config", str(config), "--source",
          "sim://straight?speed=1&duration=30", "--no-record", "--publish",

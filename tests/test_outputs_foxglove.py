@@ -96,6 +96,7 @@ def seen():
         "source": {"uri": "sim://loops?seed=0&duration=10&speed=4"},
         "publish": {"address": "udp://127.0.0.1:0"},
         "foxglove": {"address": "127.0.0.1:0", "origin": list(ORIGIN), "imu_rate_hz": 20},
+        "filter": {"initial_heading_deg": 30.0},  # sim://loops starts heading 30 deg: /fix
     })
     pipeline = Pipeline(config)
     channels, got, udp = asyncio.run(watch(pipeline, ["/pose", "/tf", "/fix", "/health",

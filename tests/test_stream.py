@@ -122,5 +122,5 @@ def test_pose_says_why_it_is_degraded():
     pose = make_pose(status="degraded", status_reason="forced_update,rejected_updates")
     message = stream.decode(stream.encode(stream.pose_message(pose, 1, 2)))
     assert message["status_reason"] == "forced_update,rejected_updates"
-    assert tuple(message["schema"]) == stream.SCHEMA == (1, 4)
+    assert tuple(message["schema"]) == stream.SCHEMA == (1, 5)
     assert stream.pose_message(make_pose(), 1, 2)["status_reason"] == ""

@@ -46,6 +46,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--origin", metavar="LAT,LON,HEIGHT",
                    help="geodetic origin of the start point: degrees, degrees, metres above the"
                    " WGS84 ellipsoid (the [origin] table)")
+    p.add_argument("--heading", type=float, metavar="DEG",
+                   help="vehicle heading at the start, degrees clockwise from true north; "
+                   "without it north is the start direction and nothing is sent as latitude/"
+                   "longitude (filter.initial_heading_deg)")
     p.add_argument("--log-format", choices=("auto", "json", "console"), default=None,
                    help="log lines: JSON, console, or auto (JSON unless a terminal) (log.format)")
     p.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default=None,
@@ -60,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from wheelinsd.daemon import config as daemon_config
     from wheelinsd.daemon import logs as daemon_logging
     from wheelinsd.daemon.pipeline import Pipeline
+    from wheelinsd.errors import ConfigError
     from wheelinsd.geodesy import Origin
 
     config = (daemon_config.load(args.config) if args.config
@@ -70,9 +75,15 @@ def run(args: argparse.Namespace) -> int:
         "record.dir": "" if args.no_record else args.record, "log.level": args.log_level,
         "log.format": args.log_format, "filter.model": args.model or None,
         "foxglove.address": args.foxglove or None, "nmea.uri": args.nmea or None,
+        "filter.initial_heading_deg": args.heading,
         "origin.lat_deg": origin.lat_deg if origin else None,
         "origin.lon_deg": origin.lon_deg if origin else None,
         "origin.height_m": origin.height_m if origin else None})
+    if args.heading is not None:  # the flag overrides the file: a wheel's own value too
+        own = [side for side, m in config.modules.items() if "initial_heading_deg" in m.filter]
+        if own:
+            raise ConfigError(f"modules.{own[0]}.initial_heading_deg", "--heading sets the "
+                              "start heading of both wheels ([filter]); remove this one")
     fmt = config.log.format
     daemon_logging.configure(config.log.level, json_lines=None if fmt == "auto" else fmt == "json")
 

@@ -23,8 +23,10 @@ from wheelinsd.errors import ConfigError, UserError
 from wheelinsd.geodesy import Origin
 from wheelinsd.io.tomlfile import read_toml
 from wheelinsd.outputs import registry
+from wheelinsd.outputs.sink import HEADING_ADVICE, HEADING_KEY
 from wheelinsd.outputs.udp import DEFAULT_HOST, DEFAULT_PORT, MAX_PER_SOURCE, parse_udp_url
 from wheelinsd.schema import tables as schema
+from wheelinsd.schema.status import HeadingReference
 from wheelinsd.schema.tables import Table, bounds, ranged
 from wheelinsd.sources.uri import parse_source_uri
 
@@ -218,6 +220,28 @@ class DaemonConfig(Table, frozen=True):
     name, as read: each sink's `from_config` checks its own (`wheelinsd.outputs.registry`)."""
     path: str = ""
     """The TOML file this came from ("" when built otherwise); names the [filter] origin."""
+
+    def heading_reference(self) -> HeadingReference:
+        """`configured` when the configuration states the vehicle heading at the start
+        (``[filter] initial_heading_deg``, any value, 0.0 too; a vehicle with two modules: in
+        ``[filter]`` or in both ``[modules.*]``), so the frame's north is true north; else
+        `start`: north is the vehicle's start direction. A capture's or scenario's
+        installation never holds the key (it is not an installation key), so only this file
+        or the command line can state it."""
+        if HEADING_KEY in self.filter or (
+                self.modules and all(HEADING_KEY in m.filter for m in self.modules.values())):
+            return HeadingReference.CONFIGURED
+        return HeadingReference.START
+
+    def heading_problem(self) -> str:
+        """Why the heading reference is not known, naming the key to set ("" when it is)."""
+        if self.heading_reference() is HeadingReference.CONFIGURED:
+            return ""
+        given = [f"[modules.{side}]" for side, m in self.modules.items() if HEADING_KEY in m.filter]
+        only = f" (only {given[0]} gives one)" if given else ""
+        return (f"no heading reference: [filter] {HEADING_KEY} is not set{only}, so the frame's "
+                f"north is the vehicle's direction at the start, not true north; "
+                f"{HEADING_ADVICE}")
 
     def with_overrides(self, changes: Mapping[str, object]) -> DaemonConfig:
         """A copy with `changes` by dotted key (``{"publish.rate_hz": 20.0}``; None leaves a

@@ -193,7 +193,11 @@ class Pipeline:
         self._pacer: ReadPacer | None = None  # while `_consume` runs a source that `holds`
         self._pacer_info: DeviceInfo | None = None  # the DeviceInfo the pacer has seen
         self.origin = config.origin.value()
+        self.heading_reference = config.heading_reference()
         for sink in self.sinks:  # the sinks that place poses on the Earth (NMEA, Foxglove)
+            tell = getattr(sink, "set_heading_reference", None)  # a sink before it: no-op
+            if tell is not None:
+                tell(self.heading_reference)
             sink.set_origin(self.origin)
         if config.control.allow_set_origin:
             self.publisher.on_set_origin = self._set_origin
@@ -416,6 +420,7 @@ class Pipeline:
             filter_status_reason=self._last_reason,
             session=self.source.session.describe() if self.source.session else None)
         fields["outputs"] = self.describe_outputs()
+        fields["heading_reference"] = str(self.heading_reference)
         return fields
 
     def describe_outputs(self) -> dict[str, dict[str, object]]:
@@ -529,7 +534,8 @@ class Pipeline:
         log.info("daemon_started", source=self.source_uri,
                  publish=self.config.publish.address, rate_hz=self.config.publish.rate_hz,
                  record=self.config.record.dir or None,
-                 model=self.core.config.model, outputs=[sink.name for sink in self.sinks])
+                 model=self.core.config.model, outputs=[sink.name for sink in self.sinks],
+                 heading_reference=str(self.heading_reference))
         log.info("installation", values=self.installation.summary())
         for warning in self.installation.warnings():
             log.warning("installation", problem=warning)

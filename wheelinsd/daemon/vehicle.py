@@ -461,6 +461,7 @@ class VehiclePipeline(Pipeline):
             filter_status_reason=self._last_reason, session=None)
         fields["samples"] = sum(self.feed.merger.samples.values())  # stepped (rate: received)
         fields["outputs"] = self.describe_outputs()
+        fields["heading_reference"] = str(self.heading_reference)
         fields["wheels"] = self.feed.wheel_health(self.names, self.module_sources)
         return fields
 

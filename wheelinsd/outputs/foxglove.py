@@ -6,12 +6,16 @@ Table `[foxglove]` (or `wheelinsd run --foxglove [HOST:PORT]`):
 - `address` = "HOST:PORT", default "127.0.0.1:8765" (loopback: nothing off the host can connect;
   another address is logged as a warning, as the UDP stream does);
 - `origin` = [latitude_deg, longitude_deg, height_m] of the start point (optional): adds the
-  `/fix` channel (latitude/longitude via `pymap3d.ned2geodetic`);
+  `/fix` channel (latitude/longitude via `pymap3d.ned2geodetic`), if the frame's north is true
+  north (`[filter] initial_heading_deg` given, `set_heading_reference`); without it `/fix` is
+  not advertised and `describe()["fix"]` says why (`world` is then the start frame: north is
+  the vehicle's start direction, and a map position would be rotated by an unknown angle);
 - `imu_rate_hz`, default 50: the fused samples on `/imu` are thinned to the first sample at or
   after each multiple of 1/imu_rate_hz of device time (0 = no `/imu` channel).
 
 Channels: `/pose` (foxglove.PoseInFrame in frame `world`), `/tf` (foxglove.FrameTransform
-world -> vehicle), `/fix` (foxglove.LocationFix, with an origin), `/health` (the health message,
+world -> vehicle), `/fix` (foxglove.LocationFix, with an origin and a configured heading
+reference), `/health` (the health message,
 JSON with the JSON schema msgspec derives from `stream.Health`), `/imu` (JSON); a vehicle with
 two wheel modules has `/left/imu` and `/right/imu` instead (each module's samples, thinned on
 its own, on the vehicle's timeline; advertised with the first sample, when `/imu` is
@@ -58,8 +62,9 @@ except ImportError:
                     ) from None
 
 from wheelinsd.outputs import stream
-from wheelinsd.outputs.sink import SinkBase
+from wheelinsd.outputs.sink import HEADING_ADVICE, SinkBase
 from wheelinsd.outputs.udp import is_loopback
+from wheelinsd.schema.status import HeadingReference
 
 if TYPE_CHECKING:
     import numpy as np
@@ -74,6 +79,8 @@ daemon more than the filter does."""
 IMU_RATE_RANGE_HZ = (0.0, 1000.0)
 WORLD, VEHICLE = "world", "vehicle"
 TOPICS = {"pose": "/pose", "tf": "/tf", "fix": "/fix", "health": "/health", "imu": "/imu"}
+NO_HEADING_REASON = ("no heading reference: the frame's north is the vehicle's direction at the "
+                     f"start, not true north; {HEADING_ADVICE}; /fix is not published")
 
 log = structlog.get_logger("wheelinsd.foxglove")
 
@@ -147,6 +154,9 @@ class FoxgloveSink(SinkBase):
                  imu_rate_hz: float = DEFAULT_IMU_RATE_HZ) -> None:
         self.host, self.port = host, port
         self.origin = origin
+        self.heading_reference = HeadingReference.START  # until told: true north not known
+        self.withheld_no_heading = 0  # poses not given on /fix for want of a heading reference
+        self._warned_no_heading = False
         self.imu_rate_hz = imu_rate_hz
         self.counts = dict.fromkeys(TOPICS, 0)
         self._listener = _Subscriptions()
@@ -199,8 +209,10 @@ class FoxgloveSink(SinkBase):
             "health": foxglove.Channel(TOPICS["health"], context=context,
                                        schema=_schema(stream.Health, "wheelinsd.Health")),
         }
-        if self.origin is not None:
+        if self._geodetic():
             self._channels["fix"] = LocationFixChannel(TOPICS["fix"], context=context)
+        elif self.origin is not None:
+            self._warn_no_heading()
         if self.imu_rate_hz > 0:
             self._channels["imu"] = foxglove.Channel(
                 TOPICS["imu"], context=context, schema=_schema(ImuSample, "wheelinsd.ImuSample"))
@@ -213,12 +225,31 @@ class FoxgloveSink(SinkBase):
 
     def set_origin(self, origin: Origin | None) -> None:
         """The daemon's `[origin]` or a `set_origin` command: `/fix` from now on (advertised
-        then if the server runs already). None leaves a configured origin as it is."""
+        then if the server runs already), given a configured heading reference. None leaves a
+        configured origin as it is."""
         if origin is None:
             return
         self.origin = (origin.lat_deg, origin.lon_deg, origin.height_m)
-        if self._channels and "fix" not in self._channels:
+        if not self._channels:
+            return
+        if not self._geodetic():
+            self._warn_no_heading()
+        elif "fix" not in self._channels:
             self._channels["fix"] = LocationFixChannel(TOPICS["fix"], context=self._context)
+
+    def set_heading_reference(self, reference: HeadingReference) -> None:
+        """`configured`: `world`'s north is true north, `/fix` can be given (with an origin);
+        `start`: it is the vehicle's start direction, no `/fix` (the default until told)."""
+        self.heading_reference = HeadingReference(reference)
+
+    def _geodetic(self) -> bool:
+        """Whether poses can be placed on the Earth: an origin and true north."""
+        return self.origin is not None and self.heading_reference is HeadingReference.CONFIGURED
+
+    def _warn_no_heading(self) -> None:
+        if not self._warned_no_heading:
+            self._warned_no_heading = True
+            log.warning("foxglove_fix_no_heading", origin=self.origin, problem=NO_HEADING_REASON)
 
     def pose(self, pose: VehiclePose, host_ns: int) -> None:
         """`/pose`, `/tf` and (with an origin) `/fix` for one pose."""
@@ -235,8 +266,10 @@ class FoxgloveSink(SinkBase):
             translation=position, rotation=orientation), log_time=host_ns)
         self.counts["pose"] += 1
         self.counts["tf"] += 1
-        if self.origin is not None:
+        if "fix" in self._channels:
             self._fix(pose, stamp, host_ns)
+        elif self.origin is not None:
+            self.withheld_no_heading += 1
 
     def _fix(self, pose: VehiclePose, stamp: Timestamp, host_ns: int) -> None:
         assert self.origin is not None
@@ -302,8 +335,21 @@ class FoxgloveSink(SinkBase):
             await asyncio.to_thread(server.stop)
 
     def describe(self) -> dict[str, object]:
-        """Address, messages logged per channel, viewer subscriptions per topic."""
+        """Address, messages logged per channel, viewer subscriptions per topic, and `fix`:
+        the `/fix` channel's `state` (`no_origin`, `no_heading`, `publishing`), `reason` and
+        `withheld_no_heading` (poses with an origin but no heading reference)."""
+        if self.origin is None:
+            state, reason = "no_origin", ("no geodetic origin: set [origin], --origin or "
+                                          "[foxglove] origin; /fix is not published")
+            if self.heading_reference is not HeadingReference.CONFIGURED:
+                reason += f" (nor a heading reference: {HEADING_ADVICE})"
+        elif not self._geodetic():
+            state, reason = "no_heading", NO_HEADING_REASON
+        else:
+            state, reason = "publishing", ""
         return {"address": self.address, "origin": list(self.origin) if self.origin else None,
+                "fix": {"state": state, "reason": reason,
+                        "withheld_no_heading": self.withheld_no_heading},
                 "logged": {**{TOPICS[k]: v for k, v in self.counts.items()},
                            **self.device_counts},
                 "subscriptions": dict(self._listener.by_topic)}

@@ -3,8 +3,10 @@ receiver would report it, for gpsd, chart plotters and autopilots (docs/nmea.md)
 
 Epochs go out at `rate_hz` on the device clock (the first pose at or after each multiple of
 1/rate_hz, as the UDP stream's grid), plus at once when the fix appears or goes away. Positions
-are given only once a geodetic origin is set (`[origin]`, `--origin`): without one nothing is
-sent and `describe()` says why; a latitude is never invented. A pose the filter does not stand
+are given only once a geodetic origin is set (`[origin]`, `--origin`) and the frame's north is
+known to be true north (`[filter] initial_heading_deg` given: `set_heading_reference`): without
+either nothing is sent and `describe()` says why; a latitude is never invented, nor a map
+position rotated about the origin by an unknown angle. A pose the filter does not stand
 behind (aligning, fault, stale) gives "no fix" sentences (time only), so a reader sees the fix
 go instead of the last position frozen.
 """
@@ -17,12 +19,15 @@ import re
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, ClassVar
 
+import structlog
+
 from wheelinsd.bounds import Bound
 from wheelinsd.errors import ConfigError, UserError
 from wheelinsd.geodesy import Origin
 from wheelinsd.outputs import byte_transports, nmea_sentences
 from wheelinsd.outputs.nmea_sentences import SENTENCES, Fix, error_ellipse
-from wheelinsd.outputs.sink import SinkBase
+from wheelinsd.outputs.sink import HEADING_ADVICE, SinkBase
+from wheelinsd.schema.status import HeadingReference
 
 if TYPE_CHECKING:
     from wheelinsd.core.pose import VehiclePose
@@ -40,6 +45,10 @@ COURSE_SIGMAS = 2.0
 """Course over ground is given when the horizontal speed exceeds this many velocity sigmas;
 below that the direction of the velocity is noise (at standstill it is undefined)."""
 KEYS = ("uri", "rate_hz", "talker", "sentences", "geoid_separation_m")
+NO_HEADING_REASON = ("no heading reference: the frame's north is the vehicle's direction at the "
+                     f"start, not true north; {HEADING_ADVICE}; nothing is sent")
+
+log = structlog.get_logger("wheelinsd.nmea")
 
 
 class NmeaSink(SinkBase):
@@ -56,8 +65,9 @@ class NmeaSink(SinkBase):
         self.sentences = sentences
         self.geoid_separation_m = geoid_separation_m
         self.origin: Origin | None = None
+        self.heading_reference = HeadingReference.START  # until told: true north not known
         self.transport = byte_transports.open_transport(self.target)
-        self.epochs = self.no_fix_epochs = self.withheld_no_origin = 0
+        self.epochs = self.no_fix_epochs = self.withheld_no_origin = self.withheld_no_heading = 0
         self._next = -math.inf
         self._had_fix: bool | None = None
 
@@ -93,13 +103,23 @@ class NmeaSink(SinkBase):
         """Place the navigation frame (from config, or changed at run time); None: unknown."""
         self.origin = origin
 
+    def set_heading_reference(self, reference: HeadingReference) -> None:
+        """`configured`: the frame's north is true north, positions can be sent; `start`: it is
+        the vehicle's start direction, nothing is sent (the default until told)."""
+        self.heading_reference = HeadingReference(reference)
+
     async def start(self, loop: asyncio.AbstractEventLoop) -> None:
         await self.transport.start(loop)
+        if self.heading_reference is not HeadingReference.CONFIGURED:
+            log.warning("nmea_no_heading", endpoint=str(self.target), problem=NO_HEADING_REASON)
 
     def pose(self, pose: VehiclePose, host_ns: int) -> None:
         """One pose on the publish grid; sends an epoch when due. Never blocks."""
-        if self.origin is None:
+        if self.origin is None:  # counted under the first thing missing: origin, then heading
             self.withheld_no_origin += 1
+            return
+        if self.heading_reference is not HeadingReference.CONFIGURED:
+            self.withheld_no_heading += 1
             return
         has_fix = pose.status in FIX_STATUSES and all(
             math.isfinite(v) for v in (pose.north_m, pose.east_m, pose.down_m))
@@ -114,7 +134,8 @@ class NmeaSink(SinkBase):
         self.transport.send(nmea_sentences.epoch(fix, self.talker, self.sentences))
 
     def fix(self, pose: VehiclePose, host_ns: int) -> Fix:
-        """The NMEA view of a pose the filter stands behind (needs the origin)."""
+        """The NMEA view of a pose the filter stands behind (needs the origin; `pose` calls it
+        only with a configured heading reference)."""
         assert self.origin is not None
         lat, lon, h = self.origin.to_geodetic(pose.north_m, pose.east_m, pose.down_m)
         speed = math.hypot(pose.vn, pose.ve)
@@ -136,9 +157,14 @@ class NmeaSink(SinkBase):
 
     def describe(self) -> dict[str, object]:
         """Endpoint, state and counters (health `outputs`)."""
+        no_heading = self.heading_reference is not HeadingReference.CONFIGURED
         if self.origin is None:
             state, reason = "no_origin", ("no geodetic origin: set [origin] or --origin; "
                                           "nothing is sent")
+            if no_heading:
+                reason += f" (nor a heading reference: {HEADING_ADVICE})"
+        elif no_heading:
+            state, reason = "no_heading", NO_HEADING_REASON
         elif not self._had_fix:
             state, reason = "no_fix", "the filter gives no position yet (or not now)"
         else:
@@ -147,7 +173,8 @@ class NmeaSink(SinkBase):
                 "origin": None if self.origin is None else self.origin.describe(),
                 "rate_hz": self.rate_hz, "talker": self.talker, "epochs": self.epochs,
                 "no_fix_epochs": self.no_fix_epochs,
-                "withheld_no_origin": self.withheld_no_origin}
+                "withheld_no_origin": self.withheld_no_origin,
+                "withheld_no_heading": self.withheld_no_heading}
 
 
 def _number(table: Mapping[str, object], key: str, bound: Bound, default: float) -> float:

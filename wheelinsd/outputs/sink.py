@@ -23,6 +23,13 @@ if TYPE_CHECKING:
 
     from wheelinsd.core.pose import VehiclePose
     from wheelinsd.geodesy import Origin
+    from wheelinsd.schema.status import HeadingReference
+
+HEADING_KEY = "initial_heading_deg"
+"""The [filter] key whose presence in the daemon's configuration states the heading reference."""
+HEADING_ADVICE = ("set [filter] initial_heading_deg, the vehicle heading at the start in deg "
+                  "clockwise from true north")
+"""What to do about a missing heading reference (health `reason`s and the start warning)."""
 
 
 @runtime_checkable
@@ -65,6 +72,12 @@ class Sink(Protocol):
         None: not known. A sink that gives latitude/longitude uses it."""
         ...
 
+    def set_heading_reference(self, reference: HeadingReference) -> None:
+        """What the navigation frame's north is, once before `start`: `configured` (true north)
+        or `start` (the vehicle's start direction). A sink that gives latitude/longitude or a
+        true heading gives them only when `configured` (until told: not)."""
+        ...
+
     async def close(self) -> None:
         """Flush and release; called once at shutdown, after the last health message."""
         ...
@@ -91,6 +104,9 @@ class SinkBase:
 
     def set_origin(self, origin: Origin | None) -> None:
         """Ignore the geodetic origin (a sink that gives latitude/longitude uses it)."""
+
+    def set_heading_reference(self, reference: HeadingReference) -> None:
+        """Ignore the heading reference (a sink that gives latitude/longitude uses it)."""
 
 
 def takes_device(method: object) -> bool:

@@ -35,11 +35,13 @@ if TYPE_CHECKING:
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29470
 """The daemon's default publish address, `udp://127.0.0.1:29470`."""
-SCHEMA = (1, 4)
+SCHEMA = (1, 5)
 """1.1 added the handshake's `cookie` and `refused`, the pose's `status_reason` and the status
 `stale`; 1.2 added the pose's covariances, body twist and `pitch_deg` = NaN (not estimated);
 1.3 the health's `wheels` (a vehicle with two modules); 1.4 each wheel's `imu_sample`,
-`imu_sample_device` and `imu_sample_conflict`."""
+`imu_sample_device` and `imu_sample_conflict`; 1.5 the health's `heading_reference`."""
+HEADING_REFERENCES = ("configured", "start")
+"""Health `heading_reference` values (`wheelinsd.schema.status.HeadingReference`)."""
 STATUSES = ("aligning", "navigating", "degraded", "fault", "stale")
 CONTROL_KINDS = ("subscribe", "unsubscribe")
 """Consumer to daemon."""
@@ -101,14 +103,20 @@ class Pose(Envelope, tag="pose", kw_only=True):
         "host receive time of the chunk that carried the sample, UTC ns (the monotonic "
         "receive stamp through the wall-clock/monotonic pair taken at start, as a capture's "
         "`host_clock`); 1.1 daemons sent the wall clock when the datagram was built")]
-    pos_ned_m: Annotated[Vec3, _doc("position north, east, down, m, from the start point")]
-    vel_ned_mps: Annotated[Vec3, _doc("velocity north, east, down, m/s")]
+    pos_ned_m: Annotated[Vec3, _doc(
+        "position north, east, down, m, from the start point. North is true north when health "
+        "`heading_reference` is `configured`; with `start` it is the vehicle's direction at the "
+        "start (the frame of REP-105's `odom`), rotated from true north by an angle nobody "
+        "stated")]
+    vel_ned_mps: Annotated[Vec3, _doc("velocity north, east, down, m/s (the same north)")]
     roll_deg: Annotated[float, _doc("vehicle roll (camber of the axle), deg")]
     pitch_deg: Annotated[float, _doc(
         "vehicle pitch, deg: NaN since 1.2, the filter does not estimate it (its vehicle frame "
         "is level, paper eq. 12); 1.0-1.1 sent 0.0")]
     heading_deg: Annotated[float, _doc(
-        "vehicle heading (IMU heading - 90 deg), deg, clockwise from north")]
+        "vehicle heading (IMU heading - 90 deg), deg, clockwise from north: from true north "
+        "with `heading_reference` `configured`, from the start direction with `start` (then 0 "
+        "at the start)")]
     speed_mps: Annotated[float, _doc("forward speed from the wheel rate, m/s")]
     distance_m: Annotated[float, _doc(
         "travelled distance at the pose's sample, m (the wheel speed's trapezoid; two modules: "
@@ -231,6 +239,12 @@ class Health(Envelope, tag="health", kw_only=True):
         "`imu_sample_device` (the one its DeviceInfo states; null: none) and "
         "`imu_sample_conflict` (true: the module stated, after its wheel had been fed, a "
         "convention its configuration would take but its filter does not run)")] = {}
+    heading_reference: Annotated[str, _doc(
+        "what the poses' north is: `configured` (true north: the configuration gives `[filter] "
+        "initial_heading_deg`, the vehicle heading at the start, even 0.0) or `start` (not "
+        "given: the vehicle's direction at the start; then nothing is sent as latitude, "
+        "longitude or true heading: NMEA, Foxglove `/fix`). Since 1.5; an older daemon's "
+        "message checks with `\"\"` (not said)")] = ""
 
 
 class Subscribe(Envelope, tag="subscribe", kw_only=True):
@@ -457,11 +471,16 @@ def check(message: Mapping[str, Any]) -> None:
         if not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
             raise StreamError(f"key 'seq': expected an integer >= 0, got {seq!r}")
         return
-    pose = _convert(message, cls)
-    if (isinstance(pose, Pose) and pose.status not in STATUSES
+    parsed = _convert(message, cls)
+    if (isinstance(parsed, Pose) and parsed.status not in STATUSES
             and schema[1] <= SCHEMA[1]):
-        raise StreamError(f"pose message: key 'status': {pose.status!r} is not one of "
+        raise StreamError(f"pose message: key 'status': {parsed.status!r} is not one of "
                           f"{', '.join(STATUSES)}")
+    if (isinstance(parsed, Health) and parsed.heading_reference not in ("", *HEADING_REFERENCES)
+            and schema[1] <= SCHEMA[1]):
+        raise StreamError(f"health message: key 'heading_reference': "
+                          f"{parsed.heading_reference!r} is not one of "
+                          f"{', '.join(HEADING_REFERENCES)}")
 
 
 _PATH = re.compile(r" - at `\$\.([A-Za-z_0-9]+)")

@@ -11,8 +11,8 @@ from wheelinsd.schema.counters import (
     IngestCounters,
     SessionCounters,
 )
-from wheelinsd.schema.status import FilterStatus, RecorderState
+from wheelinsd.schema.status import FilterStatus, HeadingReference, RecorderState
 from wheelinsd.schema.tables import Table, bounds, load, ranged
 
-__all__ = ["CoreCounters", "DecoderCounters", "FilterStatus", "IngestCounters", "RecorderState",
-           "SessionCounters", "Table", "bounds", "load", "ranged"]
+__all__ = ["CoreCounters", "DecoderCounters", "FilterStatus", "HeadingReference", "IngestCounters",
+           "RecorderState", "SessionCounters", "Table", "bounds", "load", "ranged"]

@@ -29,3 +29,16 @@ class RecorderState(enum.StrEnum):
     RECORDING = "recording"
     ERROR = "error"
     """The disk refused a write; retried after `retry_s`, chunks meanwhile lost and counted."""
+
+
+class HeadingReference(enum.StrEnum):
+    """What the navigation frame's north is (health `heading_reference`; docs/nmea.md): the
+    poses' `heading_deg` and `pos_ned_m` are relative to it."""
+
+    CONFIGURED = "configured"
+    """True north: the configuration states the vehicle heading at the start
+    (``[filter] initial_heading_deg``, even 0.0)."""
+    START = "start"
+    """The vehicle's direction at the start (REP-105's ``odom``): nothing stated it, so the
+    frame is rotated from true north by an unknown angle and no latitude, longitude or true
+    heading can be given."""
