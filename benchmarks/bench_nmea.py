@@ -18,6 +18,7 @@ from wheelinsd.core.pose import VehiclePose
 from wheelinsd.geodesy import Origin
 from wheelinsd.outputs import stream
 from wheelinsd.outputs.nmea import NmeaSink
+from wheelinsd.schema.status import HeadingReference
 
 CALLS = 3000
 
@@ -30,6 +31,7 @@ def main() -> None:
     address = receiver.getsockname()
     sink = NmeaSink.from_config({"uri": f"udp://127.0.0.1:{address[1]}", "rate_hz": 50})
     sink.set_origin(Origin(52.2, 21.0, 110.0))
+    sink.set_heading_reference(HeadingReference.CONFIGURED)  # else every epoch is withheld
     loop = asyncio.new_event_loop()
     loop.run_until_complete(sink.start(loop))
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
