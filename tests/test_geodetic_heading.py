@@ -102,6 +102,9 @@ def test_the_health_message_says_which_north_and_the_poses_do_not_change(runs):
     started = [e["heading_reference"] for logs in (plain_logs, stated_logs) for e in logs
                if e["event"] == "daemon_started"]
     assert started == ["start", "configured"]
+    (said,) = [e for e in plain_logs if e["event"] == "heading_reference"]
+    assert said["log_level"] == "info" and KEY in said["problem"]  # the sink's line warns
+    assert not [e for e in stated_logs if e["event"] == "heading_reference"]
     # 0.0 is the default value too: the statement changes what may be said, not the filter
     assert plain.pose_seq == stated.pose_seq
     a, b = plain.core.pose(), stated.core.pose()
@@ -201,9 +204,13 @@ def test_two_modules_with_one_wheels_heading_send_nothing_and_say_start(tmp_path
                     f'height_m = {ORIGIN.height_m}\n[publish]\naddress = "udp://127.0.0.1:0"\n'
                     f'[nmea]\nuri = "udp://127.0.0.1:{sock.getsockname()[1]}"\n')
     config = daemon_config.load(path)
-    pipeline = VehiclePipeline(config)
-    assert asyncio.run(pipeline.run()) == 0
+    with capture_logs() as logs:
+        pipeline = VehiclePipeline(config)
+        assert asyncio.run(pipeline.run()) == 0
     assert received(sock) == [] and pipeline.pose_seq > 50
+    (said,) = [e for e in logs if e["event"] == "heading_reference"]
+    assert said["log_level"] == "warning" and said["reference"] == "start"
+    assert "only [modules.left] gives one" in said["problem"] and KEY in said["problem"]
     sock.close()
     health = pipeline.last_health
     assert health["heading_reference"] == "start"

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         "origin.lon_deg": origin.lon_deg if origin else None,
         "origin.height_m": origin.height_m if origin else None})
     if args.heading is not None:  # the flag overrides the file: a wheel's own value too
-        own = [side for side, m in config.modules.items() if "initial_heading_deg" in m.filter]
+        own = config.heading_modules()
         if own:
             raise ConfigError(f"modules.{own[0]}.initial_heading_deg", "--heading sets the "
                               "start heading of both wheels ([filter]); remove this one")

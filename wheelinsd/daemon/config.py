@@ -237,11 +237,15 @@ class DaemonConfig(Table, frozen=True):
         """Why the heading reference is not known, naming the key to set ("" when it is)."""
         if self.heading_reference() is HeadingReference.CONFIGURED:
             return ""
-        given = [f"[modules.{side}]" for side, m in self.modules.items() if HEADING_KEY in m.filter]
-        only = f" (only {given[0]} gives one)" if given else ""
+        given = self.heading_modules()
+        only = f" (only [modules.{given[0]}] gives one)" if given else ""
         return (f"no heading reference: [filter] {HEADING_KEY} is not set{only}, so the frame's "
                 f"north is the vehicle's direction at the start, not true north; "
                 f"{HEADING_ADVICE}")
+
+    def heading_modules(self) -> list[str]:
+        """The sides whose ``[modules.SIDE]`` table gives its own start heading."""
+        return [side for side, m in self.modules.items() if HEADING_KEY in m.filter]
 
     def with_overrides(self, changes: Mapping[str, object]) -> DaemonConfig:
         """A copy with `changes` by dotted key (``{"publish.rate_hz": 20.0}``; None leaves a

@@ -536,6 +536,10 @@ class Pipeline:
                  record=self.config.record.dir or None,
                  model=self.core.config.model, outputs=[sink.name for sink in self.sinks],
                  heading_reference=str(self.heading_reference))
+        problem = self.config.heading_problem()
+        if problem:  # one wheel's start heading alone: the other starts at 0, say so loudly
+            (log.warning if self.config.heading_modules() else log.info)(
+                "heading_reference", reference=str(self.heading_reference), problem=problem)
         log.info("installation", values=self.installation.summary())
         for warning in self.installation.warnings():
             log.warning("installation", problem=warning)
