@@ -53,13 +53,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"random seed, {SEED.describe()} (default 0)")
     p.add_argument("--duration", type=RUN_SECONDS.arg(),
                    help="stop after S seconds (default: whole run)")
-    p.add_argument("--chips", type=SIM_CHIPS.arg(), default=1,
+    p.add_argument("--chips", type=SIM_CHIPS.arg(),
                    help="number of chips 1..4 (default 1)")
     p.add_argument("--grade", default="icm20602", help="icm20602 (default) or ideal")
     p.add_argument("--radius", type=float, help="wheel radius m (default: the scenario's)")
-    p.add_argument("--lever-arm", default="-0.015,0.005,0.005",
-                   help="wheel centre from the IMU in b, m, as X,Y,Z")
-    p.add_argument("--mounting", default="0,0", help="mounting pitch,heading in deg")
+    p.add_argument("--lever-arm",
+                   help="wheel centre from the IMU in b, m, as X,Y,Z (default -0.015,0.005,0.005)")
+    p.add_argument("--mounting", help="mounting pitch,heading in deg (default 0,0)")
     p.add_argument("--rate", type=IMU_RATE_HZ.arg(), default=200.0,
                    help="output rate Hz, 1..2000 (default 200)")
     p.add_argument("--imu-sample", choices=("point", "mean"), default="point",
@@ -71,7 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--faults", default="",
                    help="link faults, e.g. drop=0.01,corrupt=0.001,garbage=0.01,"
                    "fragment=ble:20,jitter=2ms")
-    p.add_argument("--format", choices=("capture", "raw"), default="capture",
+    p.add_argument("--format", choices=("capture", "raw"),
                    help="capture (default) or raw")
     p.add_argument("--pair", action="store_true",
                    help="a vehicle with a module on each rear wheel (docs/simulator.md, \"Two "
@@ -84,17 +84,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-_SINGLE_ONLY = {"--chips": ("chips", 1), "--radius": ("radius", None),
-                "--lever-arm": ("lever_arm", "-0.015,0.005,0.005"),
-                "--mounting": ("mounting", "0,0"), "--format": ("format", "capture")}
-"""Options a pair does not take (its modules are `two_wheels.default_modules`), and their
-defaults: given otherwise, they are refused rather than ignored."""
+_SINGLE_ONLY = {"--chips": "chips", "--radius": "radius", "--lever-arm": "lever_arm",
+                "--mounting": "mounting", "--format": "format"}
+"""Options a pair does not take (its modules are `two_wheels.default_modules`), by their
+argparse names (default None): given, they are refused rather than ignored."""
 
 
 def run(args: argparse.Namespace) -> int:
     """Simulate and write the files; prints one summary line."""
     from wheelinsd.sim import simulate
     from wheelinsd.sim.files import write_capture, write_truth
+    from wheelinsd.sim.simulator import DEFAULT_LEVER_ARM
     from wheelinsd.sim.transport import parse_faults
 
     check_outputs({"--out": args.out, "--truth": args.truth})
@@ -110,10 +110,12 @@ def run(args: argparse.Namespace) -> int:
     step("simulating")
     try:
         sim = simulate(
-            args.scenario, seed=args.seed, duration=args.duration, chips=args.chips,
+            args.scenario, seed=args.seed, duration=args.duration, chips=args.chips or 1,
             grade=args.grade, radius=args.radius,
-            lever_arm=_floats("--lever-arm", args.lever_arm, 3),
-            mounting_deg=_floats("--mounting", args.mounting, 2), rate_hz=args.rate,
+            lever_arm=(DEFAULT_LEVER_ARM if args.lever_arm is None
+                       else _floats("--lever-arm", args.lever_arm, 3)),
+            mounting_deg=(0.0, 0.0) if args.mounting is None else _floats(
+                "--mounting", args.mounting, 2), rate_hz=args.rate,
             imu_sample=args.imu_sample,
         )
     except UserError as exc:
@@ -122,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"{options[key]}{str(exc)[len(key):]}") from None
         raise
     step("writing the capture")
-    counts = write_capture(sim, args.out, args.format, args.faults, args.batch)
+    counts = write_capture(sim, args.out, args.format or "capture", args.faults, args.batch)
     step("writing the truth")
     write_truth(sim, args.truth)
     step.close()
@@ -143,8 +145,8 @@ def run_pair(args: argparse.Namespace) -> int:
     from wheelinsd.sim.files import write_truth
     from wheelinsd.sim.two_wheels import SIDES, simulate_pair, write_pair_capture
 
-    for option, (dest, default) in _SINGLE_ONLY.items():
-        if getattr(args, dest) != default:
+    for option, dest in _SINGLE_ONLY.items():
+        if getattr(args, dest) is not None:
             why = ("a raw dump holds one link" if option == "--format" else "the pair's "
                    "modules are the scenario's default pair, docs/simulator.md \"Two wheels\"")
             raise UserError(f"{option}: not with --pair ({why})")
