@@ -94,6 +94,12 @@ class Wheel:
     side: str | None = None
 
 
+def _enough(path: str, samples: np.ndarray) -> None:
+    """Refuse a recording (or module) with fewer than 10 IMU samples, naming it."""
+    if len(samples) < 10:
+        raise UserError(f"{path}: only {len(samples)} IMU samples")
+
+
 def _samples(args: argparse.Namespace) -> tuple[np.ndarray, Resolved, Trajectory | None]:
     """The recording's samples, its installation (recording < --config < --set), reported, and
     the truth it carries."""
@@ -101,8 +107,7 @@ def _samples(args: argparse.Namespace) -> tuple[np.ndarray, Resolved, Trajectory
         data = read_input(args, args.capture)
     except (OSError, ValueError) as exc:
         raise UserError(str(exc)) from None
-    if len(data.kept_samples()) < 10:
-        raise UserError(f"{args.capture}: only {len(data.kept_samples())} IMU samples")
+    _enough(args.capture, data.kept_samples())
     installation = for_capture(data, args.config, args.set)
     installation.config()
     installation.report()
@@ -126,8 +131,7 @@ def _wheels(args: argparse.Namespace) -> tuple[list[Wheel], MultiCapture | None]
         raise UserError(f"--module {args.module}: {args.capture} holds no such module; its "
                         f"modules are {', '.join(f'{m.name} ({m.side})' for m in multi.modules)}")
     for m in picked:
-        if len(m.data.kept_samples()) < 10:
-            raise UserError(f"{m.data.path}: only {len(m.data.kept_samples())} IMU samples")
+        _enough(m.data.path, m.data.kept_samples())
     resolved = module_installations(multi, args.config, args.set, picked)
     return [Wheel(m.data.path, m.data.kept_samples(), resolved[m.name], None, m.name, m.side)
             for m in picked], multi

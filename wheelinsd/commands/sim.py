@@ -84,6 +84,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+OPTIONS = {"scenario": "SCENARIO", "chips": "--chips", "grade": "--grade", "radius": "--radius",
+           "lever_arm": "--lever-arm", "mounting_deg": "--mounting", "rate_hz": "--rate",
+           "imu_sample": "--imu-sample", "track width": "--track-width"}
+"""The simulator's names for what it refuses, as the command line's options."""
+
+
+def _as_option(exc: UserError) -> UserError:
+    """The simulator's refusal naming the option (``radius: ...`` -> ``--radius: ...``)."""
+    key = str(exc).split(":", 1)[0]
+    return UserError(f"{OPTIONS[key]}{str(exc)[len(key):]}") if key in OPTIONS else exc
+
+
 _SINGLE_ONLY = {"--chips": "chips", "--radius": "radius", "--lever-arm": "lever_arm",
                 "--mounting": "mounting", "--format": "format"}
 """Options a pair does not take (its modules are `two_wheels.default_modules`), by their
@@ -103,9 +115,6 @@ def run(args: argparse.Namespace) -> int:
         return run_pair(args)
     if args.track_width is not None:
         raise UserError("--track-width: only with --pair (a vehicle with two modules)")
-    options = {"scenario": "SCENARIO", "chips": "--chips", "grade": "--grade",
-               "radius": "--radius", "lever_arm": "--lever-arm", "mounting_deg": "--mounting",
-               "rate_hz": "--rate", "imu_sample": "--imu-sample"}
     step = Steps("sim", 3)
     step("simulating")
     try:
@@ -119,10 +128,7 @@ def run(args: argparse.Namespace) -> int:
             imu_sample=args.imu_sample,
         )
     except UserError as exc:
-        key = str(exc).split(":", 1)[0]
-        if key in options:
-            raise UserError(f"{options[key]}{str(exc)[len(key):]}") from None
-        raise
+        raise _as_option(exc) from None
     step("writing the capture")
     counts = write_capture(sim, args.out, args.format or "capture", args.faults, args.batch)
     step("writing the truth")
@@ -157,12 +163,7 @@ def run_pair(args: argparse.Namespace) -> int:
                              track_width_m=args.track_width, grade=args.grade,
                              rate_hz=args.rate, imu_sample=args.imu_sample)
     except UserError as exc:
-        key = str(exc).split(":", 1)[0]
-        names = {"scenario": "SCENARIO", "track width": "--track-width", "grade": "--grade",
-                 "rate_hz": "--rate", "imu_sample": "--imu-sample"}
-        if key in names:
-            raise UserError(f"{names[key]}{str(exc)[len(key):]}") from None
-        raise
+        raise _as_option(exc) from None
     step("writing the capture")
     write_pair_capture(pair, args.out, args.batch, dict.fromkeys(SIDES, args.faults))
     step("writing the truth")

@@ -287,9 +287,9 @@ class DualCore:
             self._marks[s] = _attempts(core)
         if not new or len(self._since) < 2 or any(s in lost for s in self._since):
             return
-        if len(new) == 1 and self._moved(SIDES[1 - SIDES.index(new[0])]):
-            s = new[0]
-            self._valid_from[s] = self._take_over(s, self.wheels[SIDES[1 - SIDES.index(s)]])
+        first = SIDES[1 - SIDES.index(new[0])]  # with one new: the one that started before
+        if len(new) == 1 and self._moved(first):
+            self._valid_from[new[0]] = self._take_over(new[0], self.wheels[first])
         else:
             self._start_jointly()
         self._since.clear()

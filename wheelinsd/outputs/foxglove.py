@@ -62,7 +62,7 @@ except ImportError:
                     ) from None
 
 from wheelinsd.outputs import stream
-from wheelinsd.outputs.sink import HEADING_ADVICE, SinkBase
+from wheelinsd.outputs.sink import NO_HEADING, SinkBase, placement_problem
 from wheelinsd.outputs.udp import is_loopback
 from wheelinsd.schema.status import HeadingReference
 
@@ -79,8 +79,7 @@ daemon more than the filter does."""
 IMU_RATE_RANGE_HZ = (0.0, 1000.0)
 WORLD, VEHICLE = "world", "vehicle"
 TOPICS = {"pose": "/pose", "tf": "/tf", "fix": "/fix", "health": "/health", "imu": "/imu"}
-NO_HEADING_REASON = ("no heading reference: the frame's north is the vehicle's direction at the "
-                     f"start, not true north; {HEADING_ADVICE}; /fix is not published")
+WITHHELD = "/fix is not published"
 
 log = structlog.get_logger("wheelinsd.foxglove")
 
@@ -249,7 +248,8 @@ class FoxgloveSink(SinkBase):
     def _warn_no_heading(self) -> None:
         if not self._warned_no_heading:
             self._warned_no_heading = True
-            log.warning("foxglove_fix_no_heading", origin=self.origin, problem=NO_HEADING_REASON)
+            log.warning("foxglove_fix_no_heading", origin=self.origin,
+                        problem=f"{NO_HEADING}; {WITHHELD}")
 
     def pose(self, pose: VehiclePose, host_ns: int) -> None:
         """`/pose`, `/tf` and (with an origin) `/fix` for one pose."""
@@ -338,15 +338,9 @@ class FoxgloveSink(SinkBase):
         """Address, messages logged per channel, viewer subscriptions per topic, and `fix`:
         the `/fix` channel's `state` (`no_origin`, `no_heading`, `publishing`), `reason` and
         `withheld_no_heading` (poses with an origin but no heading reference)."""
-        if self.origin is None:
-            state, reason = "no_origin", ("no geodetic origin: set [origin], --origin or "
-                                          "[foxglove] origin; /fix is not published")
-            if self.heading_reference is not HeadingReference.CONFIGURED:
-                reason += f" (nor a heading reference: {HEADING_ADVICE})"
-        elif not self._geodetic():
-            state, reason = "no_heading", NO_HEADING_REASON
-        else:
-            state, reason = "publishing", ""
+        state, reason = placement_problem(
+            self.origin is not None, self.heading_reference is HeadingReference.CONFIGURED,
+            "[origin], --origin or [foxglove] origin", WITHHELD) or ("publishing", "")
         return {"address": self.address, "origin": list(self.origin) if self.origin else None,
                 "fix": {"state": state, "reason": reason,
                         "withheld_no_heading": self.withheld_no_heading},

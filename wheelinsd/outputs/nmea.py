@@ -26,7 +26,7 @@ from wheelinsd.errors import ConfigError, UserError
 from wheelinsd.geodesy import Origin
 from wheelinsd.outputs import byte_transports, nmea_sentences
 from wheelinsd.outputs.nmea_sentences import SENTENCES, Fix, error_ellipse
-from wheelinsd.outputs.sink import HEADING_ADVICE, SinkBase
+from wheelinsd.outputs.sink import NO_HEADING, SinkBase, placement_problem
 from wheelinsd.schema.status import HeadingReference
 
 if TYPE_CHECKING:
@@ -45,8 +45,7 @@ COURSE_SIGMAS = 2.0
 """Course over ground is given when the horizontal speed exceeds this many velocity sigmas;
 below that the direction of the velocity is noise (at standstill it is undefined)."""
 KEYS = ("uri", "rate_hz", "talker", "sentences", "geoid_separation_m")
-NO_HEADING_REASON = ("no heading reference: the frame's north is the vehicle's direction at the "
-                     f"start, not true north; {HEADING_ADVICE}; nothing is sent")
+WITHHELD = "nothing is sent"
 
 log = structlog.get_logger("wheelinsd.nmea")
 
@@ -111,7 +110,8 @@ class NmeaSink(SinkBase):
     async def start(self, loop: asyncio.AbstractEventLoop) -> None:
         await self.transport.start(loop)
         if self.heading_reference is not HeadingReference.CONFIGURED:
-            log.warning("nmea_no_heading", endpoint=str(self.target), problem=NO_HEADING_REASON)
+            log.warning("nmea_no_heading", endpoint=str(self.target),
+                        problem=f"{NO_HEADING}; {WITHHELD}")
 
     def pose(self, pose: VehiclePose, host_ns: int) -> None:
         """One pose on the publish grid; sends an epoch when due. Never blocks."""
@@ -157,14 +157,11 @@ class NmeaSink(SinkBase):
 
     def describe(self) -> dict[str, object]:
         """Endpoint, state and counters (health `outputs`)."""
-        no_heading = self.heading_reference is not HeadingReference.CONFIGURED
-        if self.origin is None:
-            state, reason = "no_origin", ("no geodetic origin: set [origin] or --origin; "
-                                          "nothing is sent")
-            if no_heading:
-                reason += f" (nor a heading reference: {HEADING_ADVICE})"
-        elif no_heading:
-            state, reason = "no_heading", NO_HEADING_REASON
+        problem = placement_problem(self.origin is not None,
+                                    self.heading_reference is HeadingReference.CONFIGURED,
+                                    "[origin] or --origin", WITHHELD)
+        if problem is not None:
+            state, reason = problem
         elif not self._had_fix:
             state, reason = "no_fix", "the filter gives no position yet (or not now)"
         else:

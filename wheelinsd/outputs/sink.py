@@ -30,6 +30,25 @@ HEADING_KEY = "initial_heading_deg"
 HEADING_ADVICE = ("set [filter] initial_heading_deg, the vehicle heading at the start in deg "
                   "clockwise from true north")
 """What to do about a missing heading reference (health `reason`s and the start warning)."""
+NO_HEADING = ("no heading reference: the frame's north is the vehicle's direction at the start, "
+              f"not true north; {HEADING_ADVICE}")
+"""Why a sink that gives latitude/longitude withholds them for want of a heading reference."""
+
+
+def placement_problem(origin_known: bool, heading_known: bool, set_origin: str, withheld: str
+                      ) -> tuple[str, str] | None:
+    """Health `state` and `reason` of a sink that places poses on the Earth when it cannot:
+    ``no_origin`` (``set_origin``: where to give one; the heading's advice added when it is
+    missing too) or ``no_heading``, each ending with what is ``withheld``; None when both are
+    known."""
+    if not origin_known:
+        reason = f"no geodetic origin: set {set_origin}; {withheld}"
+        if not heading_known:
+            reason += f" (nor a heading reference: {HEADING_ADVICE})"
+        return "no_origin", reason
+    if not heading_known:
+        return "no_heading", f"{NO_HEADING}; {withheld}"
+    return None
 
 
 @runtime_checkable
