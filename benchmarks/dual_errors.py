@@ -2,7 +2,8 @@
 independent parts of the two wheels' errors, and oracles on the simulator.
 
 ``python -m benchmarks.dual_errors [--wid-only | --sim-only] [--seeds 0,1,2] [--segments]
-[--oracles] [--scenarios loops,...] [--set KEY=VALUE]``
+[--oracles] [--scenarios loops,...] [--set KEY=VALUE]``; ``--bound RUNS``: only the chance
+that the mean of two wheels with independent errors of one specification is below both.
 
 For every run (the cases of `benchmarks.results_dual`: WID 02/04 IMU4+IMU2, the simulated pair
 scenarios) the fused axle centre and each wheel alone (judged at the axle centre, as `compare`
@@ -266,6 +267,22 @@ def sim(work: Path, seeds: list[int], segments: bool, oracles: bool) -> None:
         print("\n".join(summary))
 
 
+def bound(runs: int, draws: int = 1_000_000) -> None:
+    """How often the mean of two wheels with independent errors of one specification is below
+    both wheels (Monte Carlo, seeded): the chance that an unbiased fusion of two equal chips
+    beats the better one on a run, and on every one of ``runs`` runs. With equal specifications
+    the least-variance weights are 1/2 each, so this is what the best fusion of them does."""
+    rng = np.random.default_rng(0)
+    for dims, what in ((1, "one error (along-track, scale)"),
+                       (2, "two independent errors (along and across)")):
+        a, b = rng.standard_normal((2, draws, dims))
+        norm = np.linalg.norm
+        p = float(np.mean(norm((a + b) / 2, axis=1)
+                          < np.minimum(norm(a, axis=1), norm(b, axis=1))))
+        print(f"{what}: the mean is below both wheels on {100 * p:.1f} % of runs; "
+              f"on all {runs} runs with probability {p ** runs:.1e}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "wid"))
@@ -278,7 +295,12 @@ def main() -> None:
     p.add_argument("--scenarios", default=",".join(name for name, _ in SIM))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a [filter] setting for both wheels of every run (as compare --set)")
+    p.add_argument("--bound", type=int, metavar="RUNS",
+                   help="only the chance that two equal wheels' mean beats both, on RUNS runs")
     args = p.parse_args()
+    if args.bound:
+        bound(args.bound)
+        return
     SETTINGS[:] = args.set
     SIM[:] = [(s, seg) for s, seg in SIM if s in args.scenarios.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
