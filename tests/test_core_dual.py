@@ -132,8 +132,19 @@ def test_a_module_silent_for_30_s_leaves_the_pose_to_the_other_and_rejoins_witho
     assert core.status.value == "navigating"
     traj = core.trajectory()
     _no_jump(traj, 30.0)  # from before the loss to after the rejoin (74.5 s)
+    _travelled(traj, pair.truth)
     m = evaluate(pair.truth, traj, segment_m=10.0)
     assert m["coverage_3sigma_pct"] >= 95.0 and m["final_error_m"] < 0.5
+
+
+def _travelled(traj, truth) -> None:
+    """The trajectory's distance is the axle centre's: it never runs back, and it ends within
+    0.2 % of the truth's over the same time (it had been the weighted mean of the two cores'
+    odometers, and a core that starts late or again starts its own at 0: 49.3 m of 71.1 after
+    a 30 s loss, 61.4 m after a late start)."""
+    assert np.all(np.diff(traj.distance_m) >= 0.0)
+    span = np.interp(traj.t_s[[0, -1]], truth.t_s, truth.distance_m)
+    assert traj.distance_m[-1] - traj.distance_m[0] == pytest.approx(span[1] - span[0], rel=2e-3)
 
 
 def _no_jump(traj, after_s: float) -> None:
@@ -161,6 +172,7 @@ def test_a_module_that_starts_after_the_vehicle_moved_takes_its_state_from_the_o
     assert core.status.value == "navigating"
     traj = core.trajectory()
     _no_jump(traj, 30.0)  # from before its first sample to after it joined (41 s)
+    _travelled(traj, pair.truth)
     m = evaluate(pair.truth, traj, segment_m=10.0)
     assert m["coverage_3sigma_pct"] >= 95.0 and m["final_error_m"] < 0.5
 
@@ -319,3 +331,44 @@ def test_the_published_centre_is_the_least_variance_combination_of_the_two_wheel
     assert wl == pytest.approx(best, abs=2e-3)
     assert np.trace(cov[:2, :2]) == pytest.approx(trace(wl), rel=1e-9)
     assert centre == pytest.approx(wl * c["left"][0] + (1.0 - wl) * c["right"][0], abs=1e-12)
+
+
+def test_the_axle_centre_distance_is_its_own_path_through_pivots_and_reversing():
+    """The centre's distance from its wheels' odometers (which count |speed|), checked against
+    plain geometry: a centre path driven forward, round a 1 m bend, pivoted on the spot,
+    reversed while turning and swung about a stopped wheel; each wheel placed a half track
+    across the heading and its odometer the length of its polyline, signed by its motion along
+    the heading. The centre's distance is its own polyline's, from both wheels and from either
+    alone; the mean of the two odometers would have counted the pivot's arcs."""
+    from wheelinsd.core.dual import centre_distance, centre_step
+
+    half, n = 0.6, 200
+    legs = [(2.0, 0.0), (0.5 * np.pi, 0.5 * np.pi), (0.0, 0.5 * np.pi), (-1.0, -0.3),
+            (half * 0.4, 0.4)]  # (centre arc m, heading change rad); the last about the right
+    ds = np.concatenate([np.full(n, a / n) for a, _ in legs])
+    dpsi = np.concatenate([np.full(n, b / n) for _, b in legs])
+    psi = np.concatenate([[0.3], 0.3 + np.cumsum(dpsi)])
+    c = np.zeros((len(psi), 2))
+    for k in range(len(ds)):  # the centre moves along the mean heading of the step
+        mid = psi[k] + 0.5 * dpsi[k]
+        c[k + 1] = c[k] + ds[k] * np.array([np.cos(mid), np.sin(mid)])
+    lat = np.column_stack([-np.sin(psi), np.cos(psi)])
+    fwd = np.column_stack([np.cos(psi), np.sin(psi)])
+    wheels = []
+    for offset in (-half, half):
+        pos = c + offset * lat
+        step = np.diff(pos, axis=0)
+        odo = np.concatenate([[0.0], np.cumsum(np.hypot(step[:, 0], step[:, 1]))])
+        speed = np.concatenate([[0.0], np.einsum("ij,ij->i", step, fwd[1:])])
+        wheels.append((odo, speed, psi, np.ones(len(psi), dtype=bool), np.zeros(len(psi)),
+                       offset))
+    want = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(c, axis=0).T))])
+    assert want[-1] == pytest.approx(2.0 + 0.5 * np.pi + 1.0 + half * 0.4, rel=1e-4)
+    assert centre_distance(wheels) == pytest.approx(want, abs=1e-6)
+    for alone in (0, 1):
+        other = wheels[1 - alone]
+        lost = (*other[:3], np.zeros(len(psi), dtype=bool), *other[4:])
+        assert centre_distance([wheels[alone], lost]) == pytest.approx(want, abs=1e-3)
+    assert np.mean([w[0][-1] for w in wheels]) > want[-1] + 0.9 * half * 0.5 * np.pi
+    # the pivot itself: the wheels' arcs opposite, the centre still
+    assert centre_step([(0.01, -1.0, 0.0167, -half), (0.01, 1.0, 0.0167, half)]) == 0.0

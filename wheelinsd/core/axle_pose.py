@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from wheelinsd.core.dual import SIDES, DualCore
+from wheelinsd.core.dual import SIDES, DualCore, centre_step
 from wheelinsd.core.pose import VehiclePose
 from wheelinsd.schema.status import FilterStatus
 
@@ -70,7 +70,7 @@ class AxlePose:
         w = {s: weights[s] / total for s in used}
         vel = [0.0, 0.0, 0.0]
         speed = forward = roll = yaw = var_yaw = var_fwd = std_vel = 0.0
-        step = 0.0
+        arcs = []
         odometer = {s: dual.wheels[s].core.odometer_m(t) for s in SIDES}
         for s, p in used.items():
             offset = dual.wheels[s].sign * half
@@ -89,10 +89,10 @@ class AxlePose:
             key = id(dual.wheels[s].core)
             last = self._last.get(s)
             if last is not None and last[0] == key:
-                step += (odometer[s] - last[1] + offset * _wrap(psi - last[2])) / len(used)
+                arcs.append((odometer[s] - last[1], p.speed_mps, _wrap(psi - last[2]), offset))
         for s, p in poses.items():
             self._last[s] = (id(dual.wheels[s].core), odometer[s], p.heading_deg * DEG)
-        self.distance_m += step
+        self.distance_m += centre_step(arcs)
         status = dual.status
         return VehiclePose(
             t, float(centre[0]), float(centre[1]), float(centre[2]), vel[0], vel[1], vel[2],

@@ -733,6 +733,7 @@ class DualCore:
                 since = self._rejoined.get(s, math.inf)
                 est[s]["ok"] &= t >= since
                 use_old = ~est[s]["ok"] & old["ok"]
+                est[s]["core"] = use_old.astype(float)  # which core's odometer (1: the old)
                 for key, value in old.items():
                     if key == "std":
                         est[s][key] = np.where(use_old[:, None], value, est[s][key])
@@ -748,9 +749,13 @@ class DualCore:
         ok_l, ok_r = est["left"]["ok"], est["right"]["ok"]
         wl = np.where(ok_l & ~ok_r, 1.0, np.where(ok_r & ~ok_l, 0.0, wl))
         cols = {}
-        for key in ("north", "east", "down", "speed", "distance", "roll"):
+        for key in ("north", "east", "down", "speed", "roll"):
             a, b = np.nan_to_num(est["left"][key]), np.nan_to_num(est["right"][key])
             cols[key] = wl * a + (1.0 - wl) * b
+        cols["distance"] = centre_distance(
+            [(e["distance"], e["speed"], np.radians(e["heading"]), e["ok"],
+              e.get("core", np.zeros(len(t))), self.wheels[s].sign * half)
+             for s, e in est.items()])
         hl, hr = np.nan_to_num(est["left"]["heading"]), np.nan_to_num(est["right"]["heading"])
         heading = _wrap_deg(hr + wl * _wrap_deg(hl - hr))
         std = np.empty((len(t), 4))
@@ -877,6 +882,46 @@ def axle_centre_track(tr: Trajectory, t: np.ndarray, offset: float, gap: float
     out["std"] = np.column_stack([np.interp(t, src, tr.std[n]) if n in tr.std
                                   else np.full(len(t), np.nan) for n in STD_COLUMNS])
     return out
+
+
+def centre_step(arcs: Sequence[tuple[float, float, float, float]]) -> float:
+    """The axle centre's travelled distance over one step from its wheels' (odometer arc, speed,
+    heading change, lateral offset + right) there; each arc is its odometer's, which counts
+    |speed|, signed by the speed. A rigid axle's centre moves by the mean of its two wheels'
+    signed arcs (a pivot, the wheels turning opposite ways, moves it by nothing, where the mean
+    of the odometers would count each wheel's arc); with one wheel, by that wheel's arc plus
+    its offset times the heading change, s_c = s_w + d dpsi (the inner wheel of a turn travels
+    less). The heading change enters only then: with two wheels a correction of one wheel's
+    heading (the axle taking a wheel over) would count as travel."""
+    signed = [math.copysign(arc, speed) for arc, speed, _, _ in arcs]
+    if len(arcs) == 1:
+        return abs(signed[0] + arcs[0][3] * arcs[0][2])
+    return abs(sum(signed) / len(signed)) if signed else 0.0
+
+
+WheelTrack = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]
+"""A wheel's (odometer m, speed m/s, heading rad, ok, core, lateral offset m) on a time grid."""
+
+
+def centre_distance(wheels: Sequence[WheelTrack]) -> np.ndarray:
+    """`centre_step` summed on a common time grid, from each wheel's (odometer, speed,
+    heading rad, ok, core, offset) there; a wheel counts over a step where it is ``ok`` at both
+    ends on the same ``core`` (a new core's odometer starts again at 0); a step no wheel covers
+    adds nothing."""
+    steps = []
+    for dist, speed, heading, ok, core, offset in wheels:
+        valid = ok[1:] & ok[:-1] & (core[1:] == core[:-1])
+        turn = (np.diff(heading) + np.pi) % (2.0 * np.pi) - np.pi
+        signed = np.copysign(np.diff(np.nan_to_num(dist)), np.nan_to_num(speed[1:]))
+        steps.append((valid, signed, signed + offset * turn))
+    if not steps:
+        return np.zeros(0)
+    both = np.all([v for v, _, _ in steps], axis=0)
+    mean = np.abs(sum(np.where(v, a, 0.0) for v, a, _ in steps)) / len(steps)
+    alone = np.abs(sum(np.where(v, c, 0.0) for v, _, c in steps))
+    any_ = np.any([v for v, _, _ in steps], axis=0)
+    step = np.where(both, mean, np.where(any_, alone, 0.0))
+    return np.concatenate([[0.0], np.cumsum(step)])
 
 
 def _wrap(a: float) -> float:
