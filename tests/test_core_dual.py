@@ -372,3 +372,39 @@ def test_the_axle_centre_distance_is_its_own_path_through_pivots_and_reversing()
     assert np.mean([w[0][-1] for w in wheels]) > want[-1] + 0.9 * half * 0.5 * np.pi
     # the pivot itself: the wheels' arcs opposite, the centre still
     assert centre_step([(0.01, -1.0, 0.0167, -half), (0.01, 1.0, 0.0167, half)]) == 0.0
+
+
+def test_modules_on_the_other_sides_are_found_in_the_first_turn_and_the_axle_lets_go():
+    """A vehicle configured with its modules' sides the wrong way round: in every turn the
+    wheels' distance difference turns the vehicle the other way from the gyros. Wald's test on
+    the heading-change row decides at the first turn (false alarm 1e-6 over a run), the status
+    turns "fault" with reason sides_swapped and the axle constraint stops (before, it kept
+    forcing the wrong geometry in: 24 rejected and 79 forced updates on this run, 0.68 m off at
+    the end, 69 % of the epochs within 3 sigma, and the status "navigating"; now 0.16 m, 100 %).
+    The centre stays the combination of the two wheels; the right sides on the same run are
+    "configured"."""
+    pair = simulate_pair("loops", seed=0)
+    swap = {"left": "right", "right": "left"}
+    for swapped in (False, True):
+        side_of = swap if swapped else {s: s for s in SIDES}
+        configs = {}
+        for s in SIDES:
+            run = pair.runs[side_of[s]]
+            configs[s] = _config(run).replace(initial_position_m=_config(
+                pair.runs[s]).initial_position_m)
+        core = DualCore(configs, AxleConfig(pair.track_width_m), record=True)
+        core.run({s: pair.runs[side_of[s]].samples() for s in SIDES})
+        core.finish()
+        m = evaluate(pair.truth, core.trajectory(), segment_m=25.0)
+        if not swapped:
+            assert core.sides_verdict == "configured" and core.sides_problem() is None
+            assert core.status.value == "navigating" and core.counters["sides_swapped"] == 0
+            continue
+        assert core.sides_verdict == "swapped" and core.counters["sides_swapped"] == 1
+        assert core.status.value == "fault" and core.status_reason == "sides_swapped"
+        assert "check which module is on the left wheel" in core.sides_problem()
+        first_turn = pair.truth.t_s[np.argmax(np.abs(np.diff(pair.truth.heading_deg)) > 1e-3)]
+        assert core._sides_at < first_turn + 5.0
+        updates = core.counters["constraint_updates"]
+        assert updates < 0.5 * 500  # the configured run's 500; none after the verdict
+        assert m["coverage_3sigma_pct"] >= 95.0

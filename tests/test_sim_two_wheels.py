@@ -216,3 +216,30 @@ def test_track_width_is_refused_without_pair(tmp_path, capsys):
     assert main(["sim", "loops", "--track-width", "1", "--out", str(tmp_path / "p.cap"),
                  "--truth", str(tmp_path / "t.csv")]) == 2
     assert "--track-width: only with --pair" in capsys.readouterr().err
+
+
+def test_replay_of_a_pair_recorded_with_its_sides_swapped_says_so_naming_the_modules(
+        tmp_path, capsys):
+    """A capture whose modules are recorded on the other sides (each module's samples and
+    installation under the other side): `replay` warns once, with the time, the test's figures
+    and the modules as configured, and its fusion counters say sides_swapped=1; the same
+    capture with the right sides says nothing of it."""
+    import dataclasses
+
+    from wheelinsd.cli import main
+
+    pair = simulate_pair("loops", seed=0, duration=50.0)
+    swapped = dataclasses.replace(pair, runs={"left": pair.runs["right"],
+                                              "right": pair.runs["left"]},
+                                  modules={"left": pair.modules["right"],
+                                           "right": pair.modules["left"]})
+    for run, expect in ((pair, 0), (swapped, 1)):
+        cap = tmp_path / f"pair{expect}.wcap"
+        write_pair_capture(run, cap)
+        assert main(["replay", str(cap), "--out", str(tmp_path / "out.csv")]) == 0
+        out, err = capsys.readouterr()
+        assert f"sides_swapped={expect}" in out
+        if expect:
+            assert "warning: sides_swapped at t=" in err and "left left, right right" in err
+        else:
+            assert "sides_swapped" not in err

@@ -72,6 +72,10 @@ def fused_core(multi: MultiCapture, tables: dict[str, dict], axle: dict | None =
         problem = w.core.alignment_problem()
         if problem:
             print(f"warning: {s}: {problem}", file=sys.stderr)
+    sides = core.sides_problem()
+    if sides:
+        named = ", ".join(f"{m.side} {m.name}" for m in multi.modules)
+        print(f"warning: {sides} (configured: {named})", file=sys.stderr)
     return core
 
 

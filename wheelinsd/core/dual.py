@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -51,6 +52,11 @@ from wheelinsd.trajectory import STD_COLUMNS, Trajectory
 
 SIDES = ("left", "right")
 DEG = math.pi / 180.0
+SIDES_FALSE_ALARM = 1e-6
+"""The sides test's false-alarm probability over a whole run (`DualCore._test_sides`): by
+Ville's inequality a likelihood ratio of the swapped sides against the configured ones, a
+martingale of mean 1 while the configured ones are right, ever reaches 1 / this with at most
+this probability; Wald's test stops at either bound."""
 NA = N_STATES + 1  # a wheel's error state with its radius consider parameter k; the joint
 # sizes below (44, 45) are for it: with the misalignment states a wheel has `DualCore._na` = 24
 
@@ -111,6 +117,19 @@ class _Wheel:
     epochs: int = 0
 
 
+class HeadingChange(NamedTuple):
+    """The heading-change row (`DualCore.heading_change`)."""
+
+    z: float
+    """Innovation, rad: the mean heading's INS change since the last fusion minus `odometric`."""
+    h: np.ndarray
+    """Its Jacobian on [joint state, cloned heading] (45)."""
+    var: float
+    """Its noise variance, rad^2."""
+    odometric: float
+    """The odometric change (D_L - D_R) / track, rad."""
+
+
 class DualCore:
     """Both rear wheels' cores and their rigid-axle fusion; see the module docstring."""
 
@@ -136,7 +155,13 @@ class DualCore:
             w.core.ekf.track_cross()
         self.cross = np.zeros((self._na, self._na))  # Cov([x_L, k_L], [x_R, k_R])
         self.counters = {"constraint_updates": 0, "constraint_rejected": 0,
-                         "constraint_forced": 0, "module_lost": 0, "module_rejoined": 0}
+                         "constraint_forced": 0, "module_lost": 0, "module_rejoined": 0,
+                         "sides_swapped": 0}
+        # The sides test (`_test_sides`): log likelihood ratio of the configured sides against
+        # swapped ones, and its verdict once it reaches a bound ("configured" or "swapped").
+        self.sides_llr = 0.0
+        self.sides_verdict = ""
+        self._sides_at = math.nan  # the time of the verdict "swapped"
         self._rejected_in_row = 0
         self._lost: set[str] = set()
         self._dropped: dict[str, float] = {}  # side -> its last sample time before it was lost
@@ -506,11 +531,12 @@ class DualCore:
         return sum((self.wheels[s].core.config.gyro_cross_axis_ppm * 1e-6) ** 2 for s in SIDES
                    if self.wheels[s].core.ekf.n == N_STATES)
 
-    def heading_change(self) -> tuple[float, np.ndarray, float] | None:
+    def heading_change(self) -> HeadingChange | None:
         """The heading change since the last fusion against the wheels' distance difference:
         innovation (rad; INS change - odometric change (D_L - D_R) / track, NED heading
         clockwise, so the outer wheel of a right turn, the left, rolls farther), its Jacobian on
-        [joint state, cloned heading] (45) and its variance; None without a clone."""
+        [joint state, cloned heading] (45), its variance and the odometric change; None without
+        a clone."""
         if self._clone is None:
             return None
         value, _, _ = self._clone
@@ -519,7 +545,8 @@ class DualCore:
                for s in SIDES):
             return None  # both at rest: the zero-rate updates hold the heading already
         track = self.axle.track_width_m
-        z = _wrap(mean - value - (dist["left"] - dist["right"]) / track)
+        odometric = (dist["left"] - dist["right"]) / track
+        z = _wrap(mean - value - odometric)
         h = np.zeros(2 * self._na + 1)
         h[:2 * self._na] = row
         h[2 * self._na] = -1.0
@@ -543,7 +570,39 @@ class DualCore:
             *(self.wheels[s].core.config.wheel_radius_m for s in SIDES)) / track
         scale = self.axle.odometry_scale_std * 0.5 * (abs(dist["left"]) + abs(dist["right"]))
         # the mean heading's wobble at either end of the interval (independent phases)
-        return z, h, wheel_angle ** 2 + (scale / track) ** 2 + 0.5 * self._wobble_var()
+        return HeadingChange(z, h, wheel_angle ** 2 + (scale / track) ** 2
+                             + 0.5 * self._wobble_var(), odometric)
+
+    def _test_sides(self, yaw: HeadingChange, s_yaw: float) -> None:
+        """Are the modules on the sides configured? Wald's sequential probability ratio test on
+        the heading-change row: with the sides swapped the odometric change has the other sign,
+        so its innovation would be z + 2 odometric. Each row adds log N(z; 0, S) - log N(z +
+        2 odometric; 0, S), S the row's innovation variance; the test decides at +-log(1 /
+        `SIDES_FALSE_ALARM`). Only turns carry evidence (on a straight road both hypotheses
+        predict no change). Swapped: status "fault", reason ``sides_swapped``, and no more axle
+        updates (with the wrong geometry they pull both wheels off); the centre is still the
+        combination of the two wheels, whose implied centres then lie a track off either way."""
+        if self.sides_verdict or not s_yaw > 0.0:
+            return
+        other = _wrap(yaw.z + 2.0 * yaw.odometric)
+        self.sides_llr += (other * other - yaw.z * yaw.z) / (2.0 * s_yaw)
+        bound = math.log(1.0 / SIDES_FALSE_ALARM)
+        if self.sides_llr >= bound:
+            self.sides_verdict = "configured"
+        elif self.sides_llr <= -bound:
+            self.sides_verdict = "swapped"
+            self.counters["sides_swapped"] = 1
+            self._sides_at = self._odometer()[0]
+
+    def sides_problem(self) -> str | None:
+        """Why the fusion stopped at the sides test (`_test_sides`); None while it has not."""
+        if self.sides_verdict != "swapped":
+            return None
+        return (f"sides_swapped at t={self._sides_at:.1f} s: in the turns the wheels' distance "
+                f"difference turned the vehicle the other way from the gyros (log likelihood "
+                f"ratio {self.sides_llr:.1f}, bound -{math.log(1.0 / SIDES_FALSE_ALARM):.1f}); "
+                "the axle constraint stopped there: check which module is on the left wheel "
+                "and which on the right")
 
     def _constrain(self) -> None:
         """The vertical row on its own (gated, never forced: the cores' heights are their least
@@ -551,6 +610,8 @@ class DualCore:
         the heading equality and the heading change together (gated; forced in after
         `max_rejections_in_row` rejections, as a core's own updates)."""
         self._absorb_cross()
+        if self.sides_verdict == "swapped":
+            return
         z, H, R = self.measurement()
         self._update(z[2:3], H[2:3], R[2:3, 2:3], None, force_after=False)
         z, H, R = self.measurement()
@@ -569,7 +630,7 @@ class DualCore:
             self._standstill[s] = self.wheels[s].core.counters["standstill_updates"]
 
     def _update(self, z: np.ndarray, H: np.ndarray, R: np.ndarray,
-                yaw: tuple[float, np.ndarray, float] | None, force_after: bool) -> bool:
+                yaw: HeadingChange | None, force_after: bool) -> bool:
         """One gated update of the joint state (augmented by the cloned heading while there is
         one, with the heading-change row ``yaw`` if given); True if applied."""
         n = 2 * self._na
@@ -583,11 +644,15 @@ class DualCore:
             P = Pa
             H = np.column_stack([H, np.zeros(len(z))])
             if yaw is not None:
-                H = np.vstack([H, yaw[1]])
-                z = np.append(z, yaw[0])
-                R = np.diag(np.append(np.diag(R), yaw[2]))
+                H = np.vstack([H, yaw.h])
+                z = np.append(z, yaw.z)
+                R = np.diag(np.append(np.diag(R), yaw.var))
         PHt = P @ H.T
         S = H @ PHt + R
+        if yaw is not None:
+            self._test_sides(yaw, float(S[-1, -1]))
+            if self.sides_verdict == "swapped":
+                return False
         cfg = self.wheels["right"].core.config
         try:
             s_inv = np.linalg.inv(S)
@@ -698,6 +763,9 @@ class DualCore:
         states = {s: w.core.status for s, w in self.wheels.items()}
         if all(v == FilterStatus.ALIGNING for v in states.values()):
             self.status, self.status_reason = FilterStatus.ALIGNING, ""
+            return
+        if self.sides_verdict == "swapped":
+            self.status, self.status_reason = FilterStatus.FAULT, "sides_swapped"
             return
         reasons = sorted(f"module_lost:{s}" for s in self._lost)
         reasons += sorted(f"{s}:{w.core.status_reason or w.core.status.value}"
