@@ -24,7 +24,7 @@ KERNELS = ("python", "numba")
 _RUN = """
 import json, resource, sys, time
 from wheelinsd.core.config import FilterConfig
-from wheelinsd.core.dual import SIDES
+from wheelinsd.core.dual import SIDES, AxleConfig
 from wheelinsd.daemon.vehicle import VehicleFeed
 from wheelinsd.sim.two_wheels import simulate_pair
 
@@ -32,7 +32,8 @@ pair = simulate_pair("stop-and-go", seed=0, duration=float(sys.argv[2]))
 chunks = sorted(((s, h, d) for s in SIDES for h, d in pair.runs[s].chunks(batch=4)),
                 key=lambda r: r[1])
 configs = {s: FilterConfig.from_mapping(dict(pair.installation(s))) for s in SIDES}
-feed = VehicleFeed(configs, pair.track_width_m, 0, 50.0, 0.5, lambda: None, kernel=sys.argv[1])
+feed = VehicleFeed(configs, AxleConfig(pair.track_width_m), 0, 50.0, 0.5, lambda: None,
+                   kernel=sys.argv[1])
 c0 = time.process_time()
 for side, host_ns, data in chunks:
     feed.handle(side, host_ns, data)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import tempfile
 from pathlib import Path
@@ -45,6 +46,9 @@ from wheelinsd.sim.two_wheels import simulate_pair, write_pair_capture
 ROOT = Path(__file__).resolve().parents[1]
 DOT = str(ROOT / "configs" / "wid-xsens-dot.toml")
 MODELS = ["velocity", "displacement", "contact"]
+TRACK_SCALE = [1.0]
+AXLE: dict[str, float] = {}
+"""`AxleConfig` settings of every fused run (``--axle KEY=VALUE``)."""
 SIM = [("loops", 25.0), ("stop-and-go", 25.0), ("slope", 25.0), ("t-track", 100.0)]
 HEADER = ("| run | model | fused MEAN % | fused heading RMSE deg | fused final m | fused 3-sigma % "
           "| left alone MEAN % / RMSE deg | right alone MEAN % / RMSE deg | constraint rejected "
@@ -71,7 +75,7 @@ def _compare(cap: Path, truth_csv: Path, configs: list[str], segment: float, mod
         for side, angles in (mounting or {}).items():
             tables[side]["mounting_deg"] = angles
         results = compare_models(multi, read_csv(truth_csv), models, tables, segment, run_filter,
-                                 fit_heading_m=fit, **judge)
+                                 fit_heading_m=fit, axle=AXLE or None, **judge)
     return results, {m.side: m.name for m in multi.modules}
 
 
@@ -137,6 +141,8 @@ def sim(work: Path, seeds: list[int], settings: list[str] | None = None,
     for scenario, segment in SIM:
         for seed in seeds:
             pair = simulate_pair(scenario, seed=seed)
+            if TRACK_SCALE[0] != 1.0:
+                pair = dataclasses.replace(pair, track_width_m=pair.track_width_m * TRACK_SCALE[0])
             cap, truth = work / f"{scenario}-{seed}.wcap", work / f"{scenario}-{seed}.csv"
             write_pair_capture(pair, cap)
             write_csv(truth, pair.truth)
@@ -159,6 +165,11 @@ def main() -> None:
     p.add_argument("--wid-only", action="store_true")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a [filter] setting for both wheels of every run (as compare --set)")
+    p.add_argument("--axle", action="append", default=[], metavar="KEY=VALUE",
+                   help="an `AxleConfig` setting of every fused run (e.g. odometry_scale_std=1)")
+    p.add_argument("--track-scale", type=float, default=1.0, metavar="F",
+                   help="simulator: configure the track width F times the true one (a "
+                   "measuring error)")
     p.add_argument("--misalignment-estimates", action="store_true",
                    help="only print each WID wheel's estimated gyro misalignment (with --set "
                    "gyro_misalignment_std_deg=X)")
@@ -166,6 +177,10 @@ def main() -> None:
                    help="simulator: each wheel's mounting from its own samples (as `wheelinsd "
                    "calibrate mounting`), not the simulator's true geometry")
     args = p.parse_args()
+    for item in args.axle:
+        key, _, value = item.partition("=")
+        AXLE[key] = float(value)
+    TRACK_SCALE[0] = args.track_scale
     with tempfile.TemporaryDirectory() as tmp:
         if args.misalignment_estimates:
             print("\n".join(misalignment_estimates(Path(args.data), Path(tmp), args.set)))

@@ -408,3 +408,31 @@ def test_modules_on_the_other_sides_are_found_in_the_first_turn_and_the_axle_let
         updates = core.counters["constraint_updates"]
         assert updates < 0.5 * 500  # the configured run's 500; none after the verdict
         assert m["coverage_3sigma_pct"] >= 95.0
+
+
+def test_a_track_width_measured_3_percent_off_does_not_steer_the_heading():
+    """The track width enters the heading-change row as the scale of every odometric turn: a
+    constant error, which white row noise averages away and the row then pulls the heading by.
+    Configured 3 % wide (1.2 cm on the simulated robot's 0.4 m) over the 15 min T-track with
+    `track_width_std_m` 0 (taken as exact) the heading error is 0.63 deg rms and the end 0.86 m
+    off; with the default 1 cm considered, 0.15 deg and 0.27 m (the true track: 0.12 deg,
+    0.19 m). Coverage stays 100 % either way: the loss was accuracy, not honesty."""
+    pair = simulate_pair("t-track", seed=0)
+    got = {}
+    for std in (0.0, 0.01):
+        core = DualCore({s: _config(pair.runs[s]) for s in SIDES},
+                        AxleConfig(pair.track_width_m * 1.03, track_width_std_m=std),
+                        record=True)
+        core.run({s: pair.runs[s].samples() for s in SIDES})
+        core.finish()
+        got[std] = evaluate(pair.truth, core.trajectory(), segment_m=100.0)
+        assert got[std]["coverage_3sigma_pct"] >= 99.0
+    assert got[0.01]["heading_rmse_deg"] < 0.2 < 0.5 < got[0.0]["heading_rmse_deg"]
+    assert got[0.01]["final_error_m"] < 0.5 * got[0.0]["final_error_m"]
+
+
+def test_the_track_width_std_is_refused_out_of_range():
+    with pytest.raises(ValueError, match="track_width_std_m"):
+        AxleConfig(1.5, track_width_std_m=-0.01)
+    with pytest.raises(ValueError, match="track_width_std_m"):
+        AxleConfig(1.5, track_width_std_m=2.0)

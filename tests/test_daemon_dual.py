@@ -62,6 +62,10 @@ def test_two_module_config_layers_each_wheel_over_the_common_filter(tmp_path):
 
     config = _load(tmp_path, GOOD)
     assert config.vehicle.track_width_m == 1.49 and config.vehicle.module_timeout_s == 0.5
+    assert config.vehicle.track_width_std_m == 0.01  # a tape measure's, unless stated
+    stated = _load(tmp_path, GOOD.replace("track_width_m = 1.49",
+                                          "track_width_m = 1.49\ntrack_width_std_m = 0.002"))
+    assert stated.vehicle.track_width_std_m == 0.002
     assert config.modules["left"].name == "IMU2" and config.modules["right"].name == ""
     resolved = {s: module_installation(config, s) for s in SIDES}
     cfg = module_configs(config, resolved)
@@ -79,6 +83,10 @@ def test_two_module_config_layers_each_wheel_over_the_common_filter(tmp_path):
 @pytest.mark.parametrize(("change", "key"), [
     (lambda t: t.replace("track_width_m = 1.49", ""), "vehicle.track_width_m"),
     (lambda t: t.replace("track_width_m = 1.49", "track_width_m = 9.0"), "vehicle.track_width_m"),
+    (lambda t: t.replace("track_width_m = 1.49", "track_width_m = 1.49\ntrack_width_std_m = -0.01"),
+     "vehicle.track_width_std_m"),
+    (lambda t: t.replace("track_width_m = 1.49", "track_width_m = 0.5\ntrack_width_std_m = 0.6"),
+     "vehicle.track_width_std_m"),
     (lambda t: t.split("[modules.right]")[0], "modules.right"),
     (lambda t: t + '[source]\nuri = "sim://loops"\n', "source"),
     (lambda t: t.replace("wheel_radius_m = 0.31", "wheel_radius_m = 5.0"),
@@ -107,6 +115,8 @@ def test_the_example_vehicle_config_opens_two_simulated_modules():
     assert [src.name for src in pipeline.module_sources.values()] == [
         "simpair://t-track/left", "simpair://t-track/right"]
     assert pipeline.capture_metadata()["vehicle"]["track_width_m"] == 0.4
+    assert pipeline.capture_metadata()["vehicle"]["track_width_std_m"] == 0.01
+    assert pipeline.feed.core.axle.track_width_std_m == 0.01
     # each wheel's installation is its simulated module's (the left one 0.3 % larger)
     radius = {s: c.wheel_radius_m for s, c in pipeline.feed.configs.items()}
     assert radius["left"] == pytest.approx(1.003 * radius["right"])

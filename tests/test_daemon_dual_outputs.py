@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 from stream_helpers import frames_while
 
-from wheelinsd.core.dual import SIDES
+from wheelinsd.core.dual import SIDES, AxleConfig
 from wheelinsd.daemon import config as daemon_config
 from wheelinsd.outputs import registry
 from wheelinsd.outputs.sink import SinkBase
@@ -415,7 +415,7 @@ def offline_poses(pair, chunks, imu_sample: str, epoch_ns: int) -> list[dict]:
         "initial_position_m": centre((0.0, 0.0, 0.0), heading, s, pair.track_width_m)})
         for s in SIDES}
     poses: list[dict] = []
-    feed = VehicleFeed(configs, pair.track_width_m, epoch_ns, 50.0, 0.5,
+    feed = VehicleFeed(configs, AxleConfig(pair.track_width_m), epoch_ns, 50.0, 0.5,
                        lambda: poses.append(feed.pose().as_dict()))
     for side, host_ns, data in sorted(((s, h, d) for s in SIDES for h, d in chunks[s]),
                                       key=lambda r: r[1]):

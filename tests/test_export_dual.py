@@ -312,6 +312,28 @@ def test_export_of_a_pair_with_a_bad_track_width_names_the_file_and_key(pair_fil
     err = capsys.readouterr().err
     assert str(bad) in err and "track_width_m" in err
     assert not (tmp_path / "x.tum").exists()
+    meta["vehicle"].update(track_width_m=pair.track_width_m, track_width_std_m=1.0)
+    bad = rewrite(cap, tmp_path / "std.wcap", meta)
+    assert main(["export", str(bad), "--format", "tum", "--out", str(tmp_path / "x.tum")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "vehicle.track_width_std_m: 1.0" in err
+
+
+def test_a_pair_capture_that_states_its_track_widths_uncertainty_is_run_with_it(pair_files,
+                                                                               tmp_path):
+    """`[vehicle] track_width_std_m`, recorded in the capture's vehicle metadata by the daemon,
+    is what the offline fusion considers; a capture without it gets `AxleConfig`'s default."""
+    from wheelinsd.commands._pair import fused_core, module_tables
+    from wheelinsd.io.modules import load_modules
+
+    pair, cap, _, _ = pair_files
+    meta = capture_metadata(pair)
+    meta["vehicle"]["track_width_std_m"] = 0.0
+    exact = rewrite(cap, tmp_path / "exact.wcap", meta)
+    for path, std in ((cap, 0.01), (exact, 0.0)):
+        multi = load_modules(path)
+        core = fused_core(multi, module_tables(multi, [], []))
+        assert core.axle.track_width_std_m == std
 
 
 def test_inspect_refuses_a_pair_whose_module_holds_no_valid_frame(pair_files, tmp_path,

@@ -64,8 +64,10 @@ def fused_core(multi: MultiCapture, tables: dict[str, dict], axle: dict | None =
                ) -> DualCore:
     """`run_fused`'s core, run over both modules' samples and finished (a wheel's alignment
     problem is warned on stderr)."""
+    stated = {} if multi.track_width_std_m is None else {
+        "track_width_std_m": multi.track_width_std_m}
     core = DualCore({s: FilterConfig.from_mapping(tables[s]) for s in SIDES},
-                    AxleConfig(multi.track_width_m, **(axle or {})), record=True)
+                    AxleConfig(multi.track_width_m, **{**stated, **(axle or {})}), record=True)
     core.run(samples_by_side(multi))
     core.finish()
     for s, w in core.wheels.items():

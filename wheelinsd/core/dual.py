@@ -99,6 +99,12 @@ class AxleConfig:
     pressure and temperature), white per epoch: the heading change the wheels' difference
     gives is uncertain by this times the distance over the track, on top of the constant radius
     errors the wheels' `wheel_radius_std_m` consider."""
+    track_width_std_m: float = 0.01
+    """How well `track_width_m` is known (m): a tape measure between the tyres' centre lines,
+    and where in its contact patch a tyre rolls. A constant error, considered (not estimated)
+    in the heading-change row, where it scales the odometric turn: every turn is off by the
+    same fraction, which white noise would average away and the row would pull the heading
+    by (docs/filter.md "Two wheels", *The track width*). 0: taken as exact."""
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.track_width_m <= 5.0:
@@ -106,6 +112,9 @@ class AxleConfig:
         for name in ("axle_std_m", "height_std_m", "heading_std_deg", "odometry_scale_std"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name}: expected a positive number")
+        if not 0.0 <= self.track_width_std_m < self.track_width_m:
+            raise ValueError(f"track_width_std_m {self.track_width_std_m!r}: expected 0 or more "
+                             "and less than the track width")
 
 
 @dataclass
@@ -182,6 +191,11 @@ class DualCore:
         # distance then (the heading change between two fusions is measured against the
         # wheels' distance difference over the track).
         self._clone: tuple[float, np.ndarray, float] | None = None
+        # The track width's relative error tau (a consider parameter): its variance, its
+        # covariance with the joint state (carried by the same maps) and with the clone.
+        self._tau_var = (axle.track_width_std_m / axle.track_width_m) ** 2
+        self._tau = np.zeros(2 * self._na)
+        self._clone_tau = 0.0
         self._dist_prev = {s: 0.0 for s in SIDES}
         self._epoch_prev = {s: 0.0 for s in SIDES}
         self._speed_prev: dict[str, float] = {}
@@ -235,6 +249,7 @@ class DualCore:
             w.core.ekf.track_cross()
             self._rejoining.add(side)
             self.cross = np.zeros((self._na, self._na))
+            self._tau[self._half(side)] = 0.0
             self._clone = None
         before = w.core.next_epoch_t
         w.core.run(rows)
@@ -404,6 +419,7 @@ class DualCore:
         cross_n = np.zeros((self._na, self._na))  # Cov([x_n, k_n], [x_o, k_o])
         cross_n[rows, :] = J @ Po
         self.cross = cross_n if i_n == 0 else cross_n.T
+        self._tau[self._half(side)] = 0.0  # (what it took over held some; left out)
         self._clone = None
         self._started[side] = w.core
         self._since.clear()
@@ -423,6 +439,12 @@ class DualCore:
         if self._clone is not None:
             value, c, var = self._clone
             self._clone = (value, np.concatenate([ml @ c[:self._na], mr @ c[self._na:]]), var)
+        self._tau = np.concatenate([ml @ self._tau[:self._na], mr @ self._tau[self._na:]])
+
+    def _half(self, side: str) -> slice:
+        """The joint state's entries of one wheel ([x, k])."""
+        i = SIDES.index(side)
+        return slice(i * self._na, (i + 1) * self._na)
 
     def _joint(self) -> np.ndarray:
         """The joint covariance of [x_L, k_L, x_R, k_R] (44 x 44; 48 x 48 with the
@@ -621,6 +643,7 @@ class DualCore:
             mean, row, _ = self._epoch_heading()  # the next heading change starts here
             joint = self._joint()
             self._clone = (mean, joint @ row, float(row @ joint @ row))
+            self._clone_tau = float(row @ self._tau)
             t_star, travelled = self._odometer()
             for s in SIDES:
                 self._dist_prev[s] = travelled[s]
@@ -647,6 +670,21 @@ class DualCore:
                 H = np.vstack([H, yaw.h])
                 z = np.append(z, yaw.z)
                 R = np.diag(np.append(np.diag(R), yaw.var))
+        t = len(P)  # the track error tau, last: only the heading-change row sees it
+        if self._tau_var > 0.0:
+            Pa = np.empty((t + 1, t + 1))
+            Pa[:t, :t] = P
+            Pa[:n, t] = Pa[t, :n] = self._tau
+            if t > n:
+                Pa[n, t] = Pa[t, n] = self._clone_tau
+            Pa[t, t] = self._tau_var
+            P = Pa
+            # the odometric change with the true track is (D_L - D_R) / (track (1 + tau)):
+            # the innovation INS - configured odometric change holds -odometric tau
+            col = np.zeros(len(z))
+            if yaw is not None:
+                col[-1] = -yaw.odometric
+            H = np.column_stack([H, col])
         PHt = P @ H.T
         S = H @ PHt + R
         if yaw is not None:
@@ -675,6 +713,8 @@ class DualCore:
         if not self.axle.estimate_radius:  # the radius errors only considered, as by one wheel
             K[self._n] = 0.0
             K[self._na + self._n] = 0.0
+        if self._tau_var > 0.0:
+            K[t] = 0.0  # considered: its uncertainty enters the gain, it is never corrected
         dx = K @ z
         ikh = np.eye(len(P)) - K @ H
         P = ikh @ P @ ikh.T + K @ R @ K.T
@@ -682,6 +722,10 @@ class DualCore:
         self._store(P[:n, :n])
         if self._clone is not None:
             self._clone = (self._clone[0], P[:n, n].copy(), float(P[n, n]))
+        if self._tau_var > 0.0:
+            self._tau = P[:n, t].copy()
+            if t > n:
+                self._clone_tau = float(P[n, t])
         for i, s in enumerate(SIDES):
             core = self.wheels[s].core
             _correct(core, dx[i * self._na:i * self._na + self._n])

@@ -179,6 +179,11 @@ class VehicleTable(Table, frozen=True):
     prefix: ClassVar[str] = "vehicle"
     track_width_m: Annotated[float, ranged(TRACK_WIDTH_M)] | None = None
     """Distance between the two wheel centres, m; needed with two modules, no default."""
+    track_width_std_m: Annotated[float, ranged(Bound(
+        0.0, 1.0, "m: how well track_width_m is known (a tape measure between the tyres' "
+        "centre lines: about 0.01); 0 takes it as exact, and it must stay below the track "
+        "width"))] = 0.01
+    """How well `track_width_m` is known, m (`AxleConfig.track_width_std_m`)."""
     module_timeout_s: Annotated[float, ranged(Bound(
         0.05, 10.0, "host seconds a module may be silent while the other sends before it is "
         "declared lost and the other's samples stop waiting for it (the poses' extra delay "
@@ -362,6 +367,10 @@ def _check_vehicle(config: DaemonConfig, given_source: bool) -> None:
     if config.vehicle.track_width_m is None:
         raise ConfigError("vehicle.track_width_m", "missing: the distance between the two "
                           "wheel centres (m) has no default")
+    if config.vehicle.track_width_std_m >= config.vehicle.track_width_m:
+        raise ConfigError("vehicle.track_width_std_m", f"{config.vehicle.track_width_std_m!r}: "
+                          "must be less than vehicle.track_width_m "
+                          f"({config.vehicle.track_width_m!r})")
     models = set()
     for side in MODULE_SIDES:
         module = config.modules[side]

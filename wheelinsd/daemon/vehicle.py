@@ -55,7 +55,7 @@ log = structlog.get_logger("wheelinsd.daemon")
 class VehicleFeed:
     """Chunks of both modules in arrival order -> `DualCore` -> `publish()` at each due pose."""
 
-    def __init__(self, configs: dict[str, FilterConfig], track_width_m: float, epoch_ns: int,
+    def __init__(self, configs: dict[str, FilterConfig], axle: AxleConfig, epoch_ns: int,
                  rate_hz: float, timeout_s: float, publish: Callable[[], None],
                  device_config: Callable[[str, DeviceInfo], FilterConfig] | None = None,
                  names: dict[str, str] | None = None, kernel: str | None = None) -> None:
@@ -64,7 +64,7 @@ class VehicleFeed:
         self.configs = configs
         self.ingests = {s: Ingest() for s in SIDES}
         self.timelines = {s: HostTimeline(epoch_ns) for s in SIDES}
-        self.core = DualCore(configs, AxleConfig(track_width_m), kernel=kernel)
+        self.core = DualCore(configs, axle, kernel=kernel)
         self.axle = AxlePose(self.core)
         self.schedule = PoseSchedule(rate_hz)
         self.merger = AxleMerger(self.core, self.schedule.due, publish)
@@ -366,7 +366,7 @@ class VehiclePipeline(Pipeline):
         self.resolved = {s: module_installation(config, s) for s in SIDES}
         configs = module_configs(config, self.resolved)
         self.epoch_ns = time.monotonic_ns()
-        self.feed = VehicleFeed(configs, config.vehicle.track_width_m, self.epoch_ns,
+        self.feed = VehicleFeed(configs, axle_config(config), self.epoch_ns,
                                 config.publish.rate_hz, config.vehicle.module_timeout_s,
                                 self._publish_pose,
                                 functools.partial(device_module_config, config, self.resolved),
@@ -403,7 +403,9 @@ class VehiclePipeline(Pipeline):
 
         return {
             "source": self.source_uri, "writer": "wheelinsd",
-            "vehicle": {"track_width_m": self.config.vehicle.track_width_m, "from": "config"},
+            "vehicle": {"track_width_m": self.config.vehicle.track_width_m,
+                        "track_width_std_m": self.config.vehicle.track_width_std_m,
+                        "from": "config"},
             "timeline": {**host_timeline.describe(), "epoch_ns": self.epoch_ns,
                          "module_timeout_s": self.config.vehicle.module_timeout_s},
             "devices": [{"name": self.names[s], "side": s, "time_origin_s": 0.0,
@@ -501,6 +503,13 @@ def replay_records(path: str | Path) -> Iterator[tuple[str, int, bytes]]:
         raise UserError(str(exc)) from exc
 
 
+def axle_config(config: DaemonConfig) -> AxleConfig:
+    """The axle fusion's settings from ``[vehicle]`` (checked when the config was read)."""
+    assert config.vehicle.track_width_m is not None
+    return AxleConfig(config.vehicle.track_width_m,
+                      track_width_std_m=config.vehicle.track_width_std_m)
+
+
 def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
     """The poses the daemon published while recording ``path`` (its config given): the
     recorded chunks driven through a `VehicleFeed` as they were live."""
@@ -514,8 +523,7 @@ def replay_capture(path: str | Path, config: DaemonConfig) -> list[VehiclePose]:
                         "timeline.epoch_ns)")
     resolved = {s: module_installation(config, s) for s in SIDES}
     poses: list[VehiclePose] = []
-    assert config.vehicle.track_width_m is not None
-    feed = VehicleFeed(module_configs(config, resolved), config.vehicle.track_width_m,
+    feed = VehicleFeed(module_configs(config, resolved), axle_config(config),
                        timeline["epoch_ns"], config.publish.rate_hz,
                        config.vehicle.module_timeout_s, lambda: poses.append(feed.pose()),
                        functools.partial(device_module_config, config, resolved),

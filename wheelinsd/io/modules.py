@@ -44,6 +44,9 @@ class MultiCapture:
     track_width_m: float
     track_from: str
     metadata: dict
+    track_width_std_m: float | None = None
+    """How well the track width is known (m), where the capture records it (the daemon's
+    ``[vehicle] track_width_std_m``); None: `AxleConfig`'s default."""
 
     def by_side(self, side: str) -> ModuleData:
         """The module on ``side`` (each side holds exactly one, checked on reading)."""
@@ -89,13 +92,20 @@ def _device_entries(name: str, meta: dict) -> list[tuple[str, str, float]]:
     return out
 
 
-def _track(name: str, meta: dict) -> tuple[float, str]:
+def _track(name: str, meta: dict) -> tuple[float, str, float | None]:
     vehicle = meta.get("vehicle")
     value = vehicle.get("track_width_m") if isinstance(vehicle, dict) else None
     if not isinstance(value, int | float) or isinstance(value, bool) or not 0.1 <= value <= 5.0:
         raise UserError(f"{name}: metadata vehicle.track_width_m: {value!r} is not valid, "
                         "expected the wheel centres' distance in metres, 0.1..5")
-    return float(value), str(vehicle.get("from", "capture"))  # type: ignore[union-attr]
+    assert isinstance(vehicle, dict)
+    std = vehicle.get("track_width_std_m")
+    if std is not None and (not isinstance(std, int | float) or isinstance(std, bool)
+                            or not 0.0 <= std < value):
+        raise UserError(f"{name}: metadata vehicle.track_width_std_m: {std!r} is not valid, "
+                        f"expected 0 or more and less than the track width {value!r} m")
+    return float(value), str(vehicle.get("from", "capture")), \
+        None if std is None else float(std)
 
 
 def _timelines(name: str, meta: dict, devices: int) -> list[HostTimeline] | None:
@@ -128,7 +138,7 @@ def load_modules(path: str | os.PathLike, keep_samples: bool = True,
                 raise UserError(f"{name}: not a capture of several modules (format version 2)")
             meta = dict(reader.metadata)
             entries = _device_entries(name, meta)
-            track, track_from = _track(name, meta)
+            track, track_from, track_std = _track(name, meta)
             ingests = [Ingest() for _ in entries]
             groups: list[list[bytes]] = [[] for _ in entries]
             sizes = [0] * len(entries)
@@ -185,7 +195,7 @@ def load_modules(path: str | os.PathLike, keep_samples: bool = True,
             host_span_s=(spans[i][-1] - spans[i][0]) * 1e-9 if spans[i] else None,
             sample_count=k.count, file_bytes=file_bytes),
             k.first if k.count else None, k.last if k.count else None))
-    return MultiCapture(name, modules, track, track_from, meta)
+    return MultiCapture(name, modules, track, track_from, meta, track_std)
 
 
 class _Kept:
