@@ -436,3 +436,35 @@ def test_the_track_width_std_is_refused_out_of_range():
         AxleConfig(1.5, track_width_std_m=-0.01)
     with pytest.raises(ValueError, match="track_width_std_m"):
         AxleConfig(1.5, track_width_std_m=2.0)
+
+
+def test_the_heading_change_rows_jacobian_on_the_track_error_matches_a_difference():
+    """If the true track were track (1 + tau), the innovation computed with the configured
+    track would exceed the one computed with the true track by h_tau tau: checked by central
+    differences of the row itself (configured track moved by -/+ tau) at every turning fusion
+    of a simulated drive."""
+    import dataclasses
+
+    seen = []
+
+    class Probe(DualCore):
+        def heading_change(self):  # type: ignore[no-untyped-def]
+            row = super().heading_change()
+            if row is not None and abs(row.odometric) > 0.01 and len(seen) < 20:
+                axle, eps = self.axle, 1e-5
+                z = {}
+                for sign in (-1.0, 1.0):
+                    self.axle = dataclasses.replace(
+                        axle, track_width_m=axle.track_width_m * (1.0 + sign * eps))
+                    z[sign] = super().heading_change().z
+                self.axle = axle
+                # z(configured) - z(true) for a true track of track (1 + tau), per unit tau
+                seen.append((row.h_tau, -(z[1.0] - z[-1.0]) / (2 * eps)))
+            return row
+
+    pair = simulate_pair("loops", seed=1, duration=60.0)
+    core = Probe({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
+    core.run({s: pair.runs[s].samples() for s in SIDES})
+    assert len(seen) >= 5
+    for analytic, numeric in seen:
+        assert analytic == pytest.approx(numeric, rel=1e-4, abs=1e-9)

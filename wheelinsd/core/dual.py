@@ -137,6 +137,10 @@ class HeadingChange(NamedTuple):
     """Its noise variance, rad^2."""
     odometric: float
     """The odometric change (D_L - D_R) / track, rad."""
+    h_tau: float
+    """The innovation's Jacobian on the track width's relative error tau: with the true track
+    track (1 + tau) the odometric change is (D_L - D_R) / (track (1 + tau)), so the innovation
+    computed with the configured track holds -odometric tau."""
 
 
 class DualCore:
@@ -593,7 +597,7 @@ class DualCore:
         scale = self.axle.odometry_scale_std * 0.5 * (abs(dist["left"]) + abs(dist["right"]))
         # the mean heading's wobble at either end of the interval (independent phases)
         return HeadingChange(z, h, wheel_angle ** 2 + (scale / track) ** 2
-                             + 0.5 * self._wobble_var(), odometric)
+                             + 0.5 * self._wobble_var(), odometric, -odometric)
 
     def _test_sides(self, yaw: HeadingChange, s_yaw: float) -> None:
         """Are the modules on the sides configured? Wald's sequential probability ratio test on
@@ -679,11 +683,9 @@ class DualCore:
                 Pa[n, t] = Pa[t, n] = self._clone_tau
             Pa[t, t] = self._tau_var
             P = Pa
-            # the odometric change with the true track is (D_L - D_R) / (track (1 + tau)):
-            # the innovation INS - configured odometric change holds -odometric tau
             col = np.zeros(len(z))
             if yaw is not None:
-                col[-1] = -yaw.odometric
+                col[-1] = yaw.h_tau
             H = np.column_stack([H, col])
         PHt = P @ H.T
         S = H @ PHt + R
