@@ -88,3 +88,5 @@ SPEED_LIMIT_MPS = Bound(0.0, 100.0, "m/s; no wheeled ground vehicle is faster")
 IMU_RATE_HZ = Bound(1.0, 2000.0, "Hz: from 1 Hz (already too slow to follow a spinning wheel) to "
                     "2 kHz (beyond the output rates of MEMS wheel modules)")
 RUN_SECONDS = Bound(0.01, 1e6, "seconds: at least two samples at 200 Hz; no run lasts 11 days")
+TRACK_WIDTH_M = Bound(0.1, 5.0, "m between the two wheel centres: from a 10 cm robot to a 5 m "
+                      "mining truck (the axle fusion's own range, `AxleConfig`)")

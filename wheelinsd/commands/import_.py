@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_protocol import DeviceInfo
-from wheelinsd.bounds import IMU_RATE_HZ, RUN_SECONDS, Bound
+from wheelinsd.bounds import IMU_RATE_HZ, RUN_SECONDS, TRACK_WIDTH_M, Bound
 from wheelinsd.commands._progress import Steps
 from wheelinsd.errors import UserError
 from wheelinsd.io import installation, wheelins_bin, wid, wid_trial
@@ -20,12 +20,10 @@ from wheelinsd.io.wid_trial import CLOCK_OFFSET_S, WID_CITATION
 
 GNSS_ROW_RATE = Bound(0.1, 10_000.0, "rows per second of a GNSS log: from one fix every 10 s "
                       "to beyond any receiver's rate")
-TRACK_WIDTH_M = Bound(0.1, 5.0, "m between two wheel centres of one axle: a small robot's to "
-                      "a truck's")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add `import` with its two formats."""
+    """Add `import` with its formats."""
     p = subparsers.add_parser("import", help="convert real recordings into captures and truth",
                               description="Convert a recording from a public dataset into a "
                               "capture that replay, compare and calibrate read (and its "
@@ -67,7 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="output rate, Hz, 1..2000 (default 200)")
     b.add_argument("--out", required=True, metavar="CAPTURE", help="capture file to write")
     b.set_defaults(func=run_bin)
-    for sub in (w, b):
+    from wheelinsd.commands import import_pair
+
+    pair = import_pair.register(fmt)
+    for sub in (w, b, pair):
         sub.add_argument("--config", action="append", default=[], metavar="FILE",
                          help="TOML file whose [filter] installation keys (wheel radius, lever "
                          "arm, mounting, noise profile) go into the capture's installation "
@@ -77,7 +78,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          "repeatable, over the --config files")
 
 
-def _installation(args: argparse.Namespace) -> tuple[dict | None, str]:
+def installation_record(args: argparse.Namespace) -> tuple[dict | None, str]:
     """The installation record from --config/--set, and the line saying what it holds. Keys
     of a --config file that are no installation keys are named and not recorded; such a key
     given with --set is refused (it would have no effect)."""
@@ -111,7 +112,7 @@ def run_wid(args: argparse.Namespace) -> int:
         return run_wid_pair(args)
     if args.module_config or args.track_width is not None:
         raise UserError("--module-config and --track-width are for a pair (--imu A,B)")
-    record, installation_line = _installation(args)
+    record, installation_line = installation_record(args)
     trial_dir = Path(args.trial)
     imu_file, gnss_file = wid_trial.trial_files(trial_dir, args.imu)
     check_outputs({"--out": args.out, "--truth": args.truth},
@@ -179,7 +180,7 @@ def run_wid_pair(args: argparse.Namespace) -> int:
     devices = []
     lines = []
     for name, r, side, shift in zip(names, reads, sides, shifts, strict=True):
-        rec, line = _installation(per_module[name])
+        rec, line = installation_record(per_module[name])
         entry = {"name": name, "side": side,
                  # the device clock starts at its first sample; on the first IMU's clock that
                  # is t_0 - shift
@@ -270,7 +271,7 @@ def _print_validation(v: Validation) -> None:
 
 def run_bin(args: argparse.Namespace) -> int:
     """Import a Wheel-INS IMU binary."""
-    record, installation_line = _installation(args)
+    record, installation_line = installation_record(args)
     check_outputs({"--out": args.out}, {"FILE": args.file})
     log = wheelins_bin.read(args.file)
     info = wheelins_bin.device_info(log, args.rate)

@@ -17,7 +17,7 @@ from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
-from wheelinsd.bounds import IMU_RATE_HZ, Bound
+from wheelinsd.bounds import IMU_RATE_HZ, TRACK_WIDTH_M, Bound
 from wheelinsd.daemon.recorder import DEFAULT_KEEP_S, DEFAULT_MAX_TOTAL_BYTES
 from wheelinsd.errors import ConfigError, UserError
 from wheelinsd.geodesy import Origin
@@ -166,8 +166,6 @@ class ControlTable(Table, frozen=True):
     """Take `set_origin` commands (loopback subscribers with a valid cookie only)."""
 
 
-TRACK_WIDTH_M = Bound(0.1, 5.0, "m between the two wheel centres: from a 10 cm robot to a 5 m "
-                      "mining truck (the axle fusion's own range, `AxleConfig`)")
 MODULE_SIDES = ("left", "right")
 MODULE_KEYS = ("source", "name")
 """The keys of a ``[modules.SIDE]`` table that are not [filter] overrides."""

@@ -97,6 +97,17 @@ def lobe_s(y: np.ndarray, max_s: float) -> float:
     return float(lags[lags > 0][turn[0] + 1]) if len(turn) else float(max_s)
 
 
+def align_rates(t_x: np.ndarray, x: np.ndarray, t_y: np.ndarray, y: np.ndarray,
+                search_s: float, smooth_s: float) -> Correlation | None:
+    """Offset between two recordings of one rate (t_y = t_x + offset) within +-search_s:
+    each put on the STEP_S grid and averaged over ``smooth_s``, then `correlate` and `best`;
+    None if nothing could be scored."""
+    a = box(grid(t_x, x), smooth_s)
+    b = box(grid(t_y, y), smooth_s)
+    lags, r = correlate(a, float(t_x[0]), b, float(t_y[0]), search_s)
+    return best(lags, r, lobe_s(b, search_s))
+
+
 def best(lags: np.ndarray, r: np.ndarray, lobe: float) -> Correlation | None:
     """Peak (parabola-refined) and the best lag further than `lobe` from it; None if nothing
     could be scored."""

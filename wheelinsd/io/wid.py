@@ -474,10 +474,8 @@ def align_pair(ref: XsensLog, other: XsensLog, search_s: float = PAIR_SEARCH_S) 
     car turn at nearly the same rate, so this is far sharper than either's alignment to the
     GNSS speed (8 s windows): the constraint between the two wheels needs their relative time
     to a few milliseconds (at 9 m/s, 10 ms is 9 cm along the track)."""
-    a = clock.box(clock.grid(ref.t_s, np.abs(ref.gyro[:, 2])), PAIR_SMOOTH_S)
-    b = clock.box(clock.grid(other.t_s, np.abs(other.gyro[:, 2])), PAIR_SMOOTH_S)
-    lags, r = clock.correlate(a, float(ref.t_s[0]), b, float(other.t_s[0]), search_s)
-    fit = clock.best(lags, r, clock.lobe_s(b, search_s))
+    fit = clock.align_rates(ref.t_s, np.abs(ref.gyro[:, 2]), other.t_s,
+                            np.abs(other.gyro[:, 2]), search_s, PAIR_SMOOTH_S)
     if fit is None:
         raise UserError(f"{ref.path} and {other.path}: recordings overlap too little to align")
     return Alignment(offset_s=fit.offset_s, correlation=fit.peak, fit=fit)
