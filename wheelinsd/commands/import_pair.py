@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol import CaptureError, CaptureWriter
+from firmware_protocol import CaptureError
 from wheelinsd.bounds import TRACK_WIDTH_M
 from wheelinsd.errors import UserError
 from wheelinsd.io import clock, formats, installation
@@ -30,6 +30,7 @@ from wheelinsd.io.capture_files import open_capture
 from wheelinsd.io.modules import is_multi
 from wheelinsd.io.paths import check_outputs
 from wheelinsd.io.recording import Recording
+from wheelinsd.io.samples_to_capture import write_device_records
 
 SIDES = ("left", "right")
 KINDS = ("capture", "raw")
@@ -201,11 +202,5 @@ def _write(out: str, meta: dict, paths: list[str]) -> None:
             raise UserError(str(exc)) from exc
         per_device.append(records)
     merged = heapq.merge(*per_device, key=lambda r: r[0])  # never reorders one device's
-    try:
-        fh = open(out, "wb")  # noqa: SIM115 - closed by the with below
-    except OSError as exc:
-        raise UserError(f"{out}: cannot write: {exc.strerror}") from None
-    with fh:
-        writer = CaptureWriter(fh, metadata=meta, created_ns=0, devices=len(paths))
-        for host_ns, device, data in merged:
-            writer.write(max(host_ns, 0), data, device)
+    write_device_records(out, meta, ((max(h, 0), d, data) for h, d, data in merged),
+                         len(paths))

@@ -14,7 +14,7 @@ capture then replays at the recorded rate).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -207,11 +207,18 @@ def write_si_modules(path: str | Path, metadata: dict,
             records.append((int(round((t_s[start] - t_s[0]) * 1e9)), device,
                             encode_frame(batch, seq)))
     records.sort(key=lambda r: (r[0], r[1]))
+    write_device_records(path, metadata, records, len(modules))
+
+
+def write_device_records(path: str | Path, metadata: dict,
+                         records: Iterable[tuple[int, int, bytes]], devices: int) -> None:
+    """A capture of several devices from its (host_ns, device, chunk) records in file order;
+    errors name the file."""
     try:
         fh = open(path, "wb")  # noqa: SIM115 - closed by the with below
     except OSError as exc:
         raise UserError(f"{path}: cannot write: {exc.strerror}") from None
     with fh:
-        writer = CaptureWriter(fh, metadata=metadata, created_ns=0, devices=len(modules))
+        writer = CaptureWriter(fh, metadata=metadata, created_ns=0, devices=devices)
         for host_ns, device, data in records:
             writer.write(host_ns, data, device)
