@@ -9,7 +9,7 @@ import pytest
 
 from firmware_protocol import CaptureWriter
 from wheelinsd.cli import main
-from wheelinsd.io.formats import read_recording
+from wheelinsd.io.formats import ReadOptions, read_recording
 from wheelinsd.io.modules import load_modules
 from wheelinsd.io.trajectory_files import write_csv
 from wheelinsd.sim.files import write_capture
@@ -128,17 +128,45 @@ def test_bad_options_are_refused_naming_them(pair, tmp_path, capsys, args, says)
 
 
 def test_inputs_that_are_not_one_modules_recording_are_refused(pair, tmp_path, capsys):
-    """A capture of two modules, a Wheel-INS binary and a missing file: each named."""
+    """A capture of two modules, a file of no frames and a missing file: each named; --rate
+    without a Wheel-INS binary input is refused too."""
     paths = _own_recordings(pair, tmp_path)
     two = tmp_path / "two.wcap"
     write_pair_capture(pair, two)
-    binary = tmp_path / "imu.bin"
-    rows = np.column_stack([np.arange(400) / 200.0, np.zeros((400, 3)),
-                            np.tile([0.0, 0.0, 9.8], (400, 1))])
-    binary.write_bytes(rows.astype("<f8").tobytes())
+    notes = tmp_path / "notes.txt"
+    notes.write_text("left wheel, mounted 2026-12-01\n")
     for bad, says in ((two, "already a capture of several modules"),
-                      (binary, "wheelins-bin"), (tmp_path / "absent.wcap", "absent.wcap")):
+                      (notes, "no IMU samples"), (tmp_path / "absent.wcap", "absent.wcap")):
         code = main(["import", "pair", str(bad), str(paths["right"]), "--track-width", "0.4",
                      "--out", str(tmp_path / "x.wcap")])
         err = capsys.readouterr().err
         assert code == 2 and says in err and "Traceback" not in err, err
+    code = main(["import", "pair", str(paths["left"]), str(paths["right"]), "--track-width",
+                 "0.4", "--rate", "200", "--out", str(tmp_path / "x.wcap")])
+    assert code == 2 and "--rate" in capsys.readouterr().err
+
+
+def test_wheel_ins_binaries_of_the_two_wheels_become_a_pair(pair, tmp_path, capsys):
+    """Two Wheel-INS binaries (float64 rows t, gyro, accel in b: the public Wheel-INS format),
+    the left one starting LATE_S later: written as SI frames (the same float64 samples back)
+    and aligned."""
+    short = pair  # (60 s of it hold one broad correlation lobe: no margin, refused)
+    files = {}
+    for side in SIDES:
+        rows = short.runs[side].samples()
+        if side == "left":
+            rows = rows[rows[:, 0] >= LATE_S - 1e-9]
+        rows = rows.copy()
+        rows[:, 0] -= rows[0, 0]
+        files[side] = tmp_path / f"{side}.bin"
+        files[side].write_bytes(rows.astype("<f8").tobytes())
+    out = tmp_path / "bins.wcap"
+    assert main(["import", "pair", str(files["left"]), str(files["right"]), "--track-width",
+                 str(short.track_width_m), "--rate", "200", "--out", str(out)]) == 0
+    capsys.readouterr()
+    multi = load_modules(out)
+    assert multi.metadata["pair_clock"]["offset_s"] == pytest.approx(LATE_S, abs=0.01)
+    for side in SIDES:
+        got = multi.by_side(side).data.kept_samples()
+        own = read_recording(files[side], ReadOptions(rate_hz=200.0)).kept_samples()
+        np.testing.assert_array_equal(got[:, 1:], own[:, 1:])

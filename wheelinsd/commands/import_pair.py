@@ -1,10 +1,11 @@
 """`wheelinsd import pair LEFT RIGHT`: two modules' own recordings into one capture of both.
 
 Each module of a two-wheel vehicle may record alone: its SD card's raw link bytes, or a capture
-of its own. The fusion (`replay`, `compare`, `eval`, `batch` on a capture of two modules,
+of its own (or another system's logger a Wheel-INS binary per wheel). The fusion (`replay`, `compare`, `eval`, `batch` on a capture of two modules,
 docs/filter.md "Two wheels") needs both on one timeline with the track width between them.
 This writes a capture of two devices (SPEC.md 9.2) holding each recording's link bytes as they
-are (nothing re-encoded: ingest reads the same frames), each device placed by
+are (nothing re-encoded: ingest reads the same frames; a Wheel-INS binary's float64 samples
+as IMU_SI_BATCH frames, as `import wheelins-bin` writes them), each device placed by
 ``time_origin_s`` on the clock of the one that started first (so no time is negative). The
 two clocks are aligned, unless ``--clock-offset`` gives the offset, by the normalised
 cross-correlation of the two wheels' rotation rates |w| (two wheels of one vehicle turn at
@@ -15,6 +16,7 @@ confident (docs/data-wid.md, "Clock alignment").
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import heapq
 import os
@@ -22,19 +24,22 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_protocol import CaptureError
-from wheelinsd.bounds import TRACK_WIDTH_M
+from firmware_protocol import CaptureError, ChipLayout
+from wheelinsd.bounds import IMU_RATE_HZ, TRACK_WIDTH_M
 from wheelinsd.errors import UserError
 from wheelinsd.io import clock, formats, installation
 from wheelinsd.io.capture_files import open_capture
 from wheelinsd.io.modules import is_multi
 from wheelinsd.io.paths import check_outputs
 from wheelinsd.io.recording import Recording
-from wheelinsd.io.samples_to_capture import write_device_records
+from wheelinsd.io.samples_to_capture import si_records, write_device_records
 
 SIDES = ("left", "right")
-KINDS = ("capture", "raw")
-"""What the pair is made of: the modules' own link bytes (a capture or a raw dump)."""
+LINK = ("capture", "raw")
+"""Recordings of the modules' own link bytes (a capture or a raw dump): copied as they are."""
+CONVERTED = ("wheelins-bin",)
+"""Recordings of float SI samples in b: written as IMU_SI_BATCH frames, as `import
+wheelins-bin` writes one (no quantisation)."""
 SMOOTH_S = 0.5
 """The rotation rates are averaged over this before they are correlated (as a WID pair's)."""
 
@@ -42,7 +47,8 @@ SMOOTH_S = 0.5
 def register(fmt: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add `import pair` (its --config/--set are added with the other formats')."""
     p = fmt.add_parser(
-        "pair", help="two modules' own recordings (capture or raw dump) into one capture",
+        "pair", help="two modules' own recordings (capture, raw dump, Wheel-INS binary) into "
+        "one capture",
         description="Put the recordings of a vehicle's two wheel modules (each a capture or a "
         "raw dump of its link bytes, e.g. from its SD card) into one capture of two devices "
         "that the two-wheel fusion reads, the clocks aligned by the wheels' rotation rates "
@@ -55,6 +61,8 @@ def register(fmt: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="how well the track width is known, m (default: the fusion's, 0.01)")
     p.add_argument("--names", metavar="LEFT,RIGHT",
                    help="the modules' names (default: the files' names)")
+    p.add_argument("--rate", type=IMU_RATE_HZ.arg(), metavar="HZ",
+                   help="a Wheel-INS binary input: its output rate, Hz (default 200)")
     p.add_argument("--clock-offset", type=float, metavar="S",
                    help="t_right = t_left + S, each recording's time from its first sample "
                    "(default: found from the rotation rates; refused when not trustworthy)")
@@ -77,7 +85,9 @@ def run(args: argparse.Namespace) -> int:
     names = _names(args.names, paths)
     own = _module_configs(args.module_config)
     check_outputs({"--out": args.out}, {f"{s.upper()}": p for s, p in paths.items()})
-    recs = {s: _read(p) for s, p in paths.items()}
+    recs = {s: _read(p, args.rate) for s, p in paths.items()}
+    if args.rate is not None and not any(r.kind in CONVERTED for r in recs.values()):
+        raise UserError("--rate: only for a Wheel-INS binary input (neither is one)")
     offset, how = _offset(args.clock_offset, recs)
     devices, lines = [], []
     for side in SIDES:
@@ -105,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         vehicle["track_width_std_m"] = args.track_width_std
     meta = {"source": "wheelinsd import pair", "devices": devices, "vehicle": vehicle,
             "pair_clock": how}
-    _write(args.out, meta, [paths[s] for s in SIDES])
+    _write(args.out, meta, [recs[s] for s in SIDES])
     print("\n".join(lines))
     first = names["left"] if offset <= 0.0 else names["right"]
     print(f"pair: {names['left']} left, {names['right']} right; track width "
@@ -136,16 +146,17 @@ def _module_configs(items: list[str]) -> dict[str, list[str]]:
     return own
 
 
-def _read(path: str) -> Recording:
+def _read(path: str, rate_hz: float | None) -> Recording:
     """One module's recording (its samples for the clock alignment)."""
     if is_multi(path):
         raise UserError(f"{path}: already a capture of several modules")
     reader = formats.detect(path, None)
-    if reader.name not in KINDS:
+    if reader.name not in LINK + CONVERTED:
         raise UserError(f"{path}: a {reader.name} ({reader.description}); `import pair` takes "
-                        "the modules' own recordings (a capture or a raw dump of the link; a "
-                        "WID trial's pair: `import wid --imu IMU4,IMU2`)")
-    rec = reader.read(Path(path), formats.ReadOptions())
+                        "one module's recording each: a capture or a raw dump of its link, or "
+                        "a Wheel-INS binary (a WID trial's pair: `import wid --imu IMU4,IMU2`)")
+    rec = reader.read(Path(path), formats.ReadOptions(
+        rate_hz=rate_hz if reader.name in CONVERTED else None))
     if rec.sample_count == 0:
         raise UserError(f"{path}: no IMU samples in the file")
     return rec
@@ -184,14 +195,22 @@ def _sha256(path: str) -> str:
     return digest.hexdigest()
 
 
-def _write(out: str, meta: dict, paths: list[str]) -> None:
+def _write(out: str, meta: dict, recs: list[Recording]) -> None:
     """Each recording's records as they are, in their order (a raw dump's chunks at host
-    time 0), the two interleaved by host time from each one's first record."""
+    time 0), or a converted one's SI frames; the two interleaved by host time from each one's
+    first record."""
     per_device: list[list[tuple[int, int, bytes]]] = []
-    for device, path in enumerate(paths):
+    for device, rec in enumerate(recs):
+        if rec.kind in CONVERTED:  # its samples are in b: a chip at the centre, unrotated
+            assert rec.device_info is not None
+            info = dataclasses.replace(rec.device_info, chip_count=1, chips=(ChipLayout(),))
+            s = rec.kept_samples()
+            per_device.append(si_records(out, device, s[:, 0], s[:, 1:4], s[:, 4:7], info,
+                                         None))
+            continue
         records: list[tuple[int, int, bytes]] = []
         try:
-            with open_capture(path) as reader:
+            with open_capture(rec.path) as reader:
                 first = None
                 for host_ns, data in reader:
                     if host_ns is not None and first is None:
@@ -203,4 +222,4 @@ def _write(out: str, meta: dict, paths: list[str]) -> None:
         per_device.append(records)
     merged = heapq.merge(*per_device, key=lambda r: r[0])  # never reorders one device's
     write_device_records(out, meta, ((max(h, 0), d, data) for h, d, data in merged),
-                         len(paths))
+                         len(recs))

@@ -185,6 +185,26 @@ def write_si_capture(
     return len(t_s)
 
 
+def si_records(path: str | Path, device: int, t_s: np.ndarray, gyro: np.ndarray,
+               accel: np.ndarray, info: DeviceInfo, counter: np.ndarray | None
+               ) -> list[tuple[int, int, bytes]]:
+    """One module's SI samples (chip axes, one chip at the board centre) as the (host_ns,
+    device, chunk) records of a capture: its DeviceInfo, then IMU_SI_BATCH frames stamped with
+    the first sample's time from its own first sample."""
+    if info.chip_count != 1 or info.chips[0].position_m != (0.0, 0.0, 0.0):
+        raise UserError(f"{path}: SI samples are one IMU at the board centre")
+    t_s, ts_us, cl = _device_clock(path, t_s, counter)
+    g, a = to_board(gyro, info).tolist(), to_board(accel, info).tolist()
+    records = [(0, device, encode_frame(info, 0))]
+    for seq, start in enumerate(range(0, len(t_s), SI_BATCH), start=1):
+        end = min(start + SI_BATCH, len(t_s))
+        batch = ImuSiBatch([SiSample(ts_us[i], cl[i], tuple(g[i]), tuple(a[i]))
+                            for i in range(start, end)])
+        records.append((int(round((t_s[start] - t_s[0]) * 1e9)), device,
+                        encode_frame(batch, seq)))
+    return records
+
+
 def write_si_modules(path: str | Path, metadata: dict,
                      modules: list[tuple[np.ndarray, np.ndarray, np.ndarray, DeviceInfo,
                                          np.ndarray | None]]) -> None:
@@ -193,19 +213,8 @@ def write_si_modules(path: str | Path, metadata: dict,
     DeviceInfo, then IMU_SI_BATCH frames stamped with the first sample's time from its own
     first sample), the records of all merged by host time; ``metadata["devices"]`` lists the
     modules in this order."""
-    records: list[tuple[int, int, bytes]] = []
-    for device, (t_s, gyro, accel, info, counter) in enumerate(modules):
-        if info.chip_count != 1 or info.chips[0].position_m != (0.0, 0.0, 0.0):
-            raise UserError(f"{path}: SI samples are one IMU at the board centre")
-        t_s, ts_us, cl = _device_clock(path, t_s, counter)
-        g, a = to_board(gyro, info).tolist(), to_board(accel, info).tolist()
-        records.append((0, device, encode_frame(info, 0)))
-        for seq, start in enumerate(range(0, len(t_s), SI_BATCH), start=1):
-            end = min(start + SI_BATCH, len(t_s))
-            batch = ImuSiBatch([SiSample(ts_us[i], cl[i], tuple(g[i]), tuple(a[i]))
-                                for i in range(start, end)])
-            records.append((int(round((t_s[start] - t_s[0]) * 1e9)), device,
-                            encode_frame(batch, seq)))
+    records = [r for device, module in enumerate(modules)
+               for r in si_records(path, device, *module)]
     records.sort(key=lambda r: (r[0], r[1]))
     write_device_records(path, metadata, records, len(modules))
 
