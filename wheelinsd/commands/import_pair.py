@@ -1,8 +1,9 @@
 """`wheelinsd import pair LEFT RIGHT`: two modules' own recordings into one capture of both.
 
 Each module of a two-wheel vehicle may record alone: its SD card's raw link bytes, or a capture
-of its own (or another system's logger a Wheel-INS binary per wheel). The fusion (`replay`, `compare`, `eval`, `batch` on a capture of two modules,
-docs/filter.md "Two wheels") needs both on one timeline with the track width between them.
+of its own (another system's logger: a Wheel-INS binary per wheel). The fusion (`replay`,
+`compare`, `eval`, `batch` on a capture of two modules, docs/filter.md "Two wheels") needs
+both on one timeline with the track width between them.
 This writes a capture of two devices (SPEC.md 9.2) holding each recording's link bytes as they
 are (nothing re-encoded: ingest reads the same frames; a Wheel-INS binary's float64 samples
 as IMU_SI_BATCH frames, as `import wheelins-bin` writes them), each device placed by
