@@ -78,29 +78,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          "repeatable, over the --config files")
 
 
-def installation_record(args: argparse.Namespace) -> tuple[dict | None, str]:
-    """The installation record from --config/--set, and the line saying what it holds. Keys
-    of a --config file that are no installation keys are named and not recorded; such a key
-    given with --set is refused (it would have no effect)."""
-    resolved = installation.Resolved(None, installation.config_layers(args.config, args.set))
-    resolved.config()
-    known = set(installation.keys())
-    for layer in resolved.layers:
-        if layer.label == "--set" and (extra := sorted(set(layer.values) - known)):
-            raise UserError(f"--set {', '.join(extra)}: not an installation key, so it would "
-                            f"not be recorded; installation keys: {', '.join(sorted(known))}")
-    skipped = sorted({k for layer in resolved.layers for k in layer.values} - known)
-    rec = resolved.record()
-    if rec is None:
-        line = ("installation: none recorded (replays will use the built-in defaults unless "
-                "given --config or --set)")
-    else:
-        line = f"installation recorded: {installation.describe(rec)}"
-    if skipped:
-        line += f"; not recorded (not installation keys): {', '.join(skipped)}"
-    return rec, line
-
-
 def _precision_line(info: DeviceInfo) -> str:
     meaning = "interval means" if info.imu_sample == "mean" else "point values"
     return f"samples: float64 SI (IMU_SI_BATCH, no quantisation), {meaning}"
@@ -112,7 +89,7 @@ def run_wid(args: argparse.Namespace) -> int:
         return run_wid_pair(args)
     if args.module_config or args.track_width is not None:
         raise UserError("--module-config and --track-width are for a pair (--imu A,B)")
-    record, installation_line = installation_record(args)
+    record, installation_line = installation.record_for_import(args.config, args.set)
     trial_dir = Path(args.trial)
     imu_file, gnss_file = wid_trial.trial_files(trial_dir, args.imu)
     check_outputs({"--out": args.out, "--truth": args.truth},
@@ -180,7 +157,7 @@ def run_wid_pair(args: argparse.Namespace) -> int:
     devices = []
     lines = []
     for name, r, side, shift in zip(names, reads, sides, shifts, strict=True):
-        rec, line = installation_record(per_module[name])
+        rec, line = installation.record_for_import(per_module[name].config, per_module[name].set)
         entry = {"name": name, "side": side,
                  # the device clock starts at its first sample; on the first IMU's clock that
                  # is t_0 - shift
@@ -271,7 +248,7 @@ def _print_validation(v: Validation) -> None:
 
 def run_bin(args: argparse.Namespace) -> int:
     """Import a Wheel-INS IMU binary."""
-    record, installation_line = installation_record(args)
+    record, installation_line = installation.record_for_import(args.config, args.set)
     check_outputs({"--out": args.out}, {"FILE": args.file})
     log = wheelins_bin.read(args.file)
     info = wheelins_bin.device_info(log, args.rate)

@@ -77,8 +77,6 @@ def register(fmt: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """`import pair`: read both, align their clocks, write the capture of both."""
-    from wheelinsd.commands.import_ import installation_record
-
     if args.track_width_std is not None and not 0.0 <= args.track_width_std < args.track_width:
         raise UserError(f"--track-width-std {args.track_width_std!r}: expected 0 or more and "
                         "less than the track width")
@@ -93,9 +91,9 @@ def run(args: argparse.Namespace) -> int:
     devices, lines = [], []
     for side in SIDES:
         rec = recs[side]
-        given = argparse.Namespace(config=[*args.config, *own.get(side, [])], set=args.set)
-        if given.config or given.set:
-            record, line = installation_record(given)
+        configs = [*args.config, *own.get(side, [])]
+        if configs or args.set:
+            record, line = installation.record_for_import(configs, args.set)
         else:  # the module's own record, where its capture holds one
             record = rec.metadata.get(installation.METADATA_KEY)
             line = ("installation: the recording's own" if record else

@@ -272,6 +272,31 @@ def for_capture(data: Recording | CaptureData, paths: Sequence[str | Path] = (),
     return Resolved(with_device(base, data.device_info), config_layers(paths, settings))
 
 
+def record_for_import(paths: Sequence[str | Path], settings: Sequence[str]
+                      ) -> tuple[dict | None, str]:
+    """The installation record an import writes from its --config files and --set values,
+    and the line saying what it holds. Keys of a --config file that are no installation keys
+    are named and not recorded; such a key given with --set is refused (it would have no
+    effect)."""
+    resolved = Resolved(None, config_layers(paths, settings))
+    resolved.config()
+    known = set(keys())
+    for layer in resolved.layers:
+        if layer.label == "--set" and (extra := sorted(set(layer.values) - known)):
+            raise UserError(f"--set {', '.join(extra)}: not an installation key, so it would "
+                            f"not be recorded; installation keys: {', '.join(sorted(known))}")
+    skipped = sorted({k for layer in resolved.layers for k in layer.values} - known)
+    rec = resolved.record()
+    if rec is None:
+        line = ("installation: none recorded (replays will use the built-in defaults unless "
+                "given --config or --set)")
+    else:
+        line = f"installation recorded: {describe(rec)}"
+    if skipped:
+        line += f"; not recorded (not installation keys): {', '.join(skipped)}"
+    return rec, line
+
+
 def grouped(items: Sequence[tuple[str, str]]) -> str:
     """``(origin, "key value")`` pairs as "k v, k v (origin); k v (other origin)", in the
     order each origin first appears."""
