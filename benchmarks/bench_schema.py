@@ -14,7 +14,9 @@ msgspec tables and times both in alternation in this one process:
 
 from __future__ import annotations
 
-import importlib.util
+import copy
+import dataclasses
+import importlib
 import subprocess
 import sys
 import tempfile
@@ -33,19 +35,57 @@ BASELINE = "995aca4"
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def load(rev: str, path: str) -> ModuleType:
-    """Module `path` (repository-relative) at git revision `rev`, under a private name."""
-    text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"], check=True,
-                          capture_output=True, text=True).stdout
-    file = Path(tempfile.mkdtemp()) / Path(path).name
-    file.write_text(text)
-    name = f"{Path(path).stem}_{rev}"
-    spec = importlib.util.spec_from_file_location(name, file)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+def load(rev: str, *names: str) -> list[ModuleType]:
+    """Modules `names` of the package as it was at git revision `rev`, imported with that
+    revision's own package (its modules have moved since), then today's package put back."""
+    tree = Path(tempfile.mkdtemp())
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "wheelinsd"], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    ours = {k: v for k, v in sys.modules.items() if k == "wheelinsd" or k.startswith("wheelinsd.")}
+    for k in ours:
+        del sys.modules[k]
+    sys.path.insert(0, str(tree))
+    try:
+        return [importlib.import_module(name) for name in names]
+    finally:
+        sys.path.remove(str(tree))
+        for k in [k for k in sys.modules if k == "wheelinsd" or k.startswith("wheelinsd.")]:
+            del sys.modules[k]
+        sys.modules.update(ours)
+
+
+def known_to(from_mapping, doc: dict) -> tuple[dict, list[str]]:
+    """`doc` without the keys an older `from_mapping` refuses as unknown (added since), so
+    both revisions validate the same table; and the keys dropped."""
+    doc = copy.deepcopy(doc)
+    dropped: list[str] = []
+    while True:
+        try:
+            from_mapping(doc)
+            return doc, dropped
+        except Exception as exc:  # the old revision's ConfigError
+            key = getattr(exc, "key", None)
+            if not key or ("unknown key" not in str(exc) and "unknown table" not in str(exc)):
+                raise
+            *tables, last = key.split(".")
+            node = doc
+            for t in tables:
+                node = node[t]
+            del node[last]
+            dropped.append(key)
+
+
+def with_fields_of_today(old: type) -> type:
+    """The old frozen dataclass with the fields today's core reads that it did not have yet
+    (today's defaults), so today's `FilterCore` runs on either class."""
+    have = {f.name for f in dataclasses.fields(old)}
+    today = FilterConfig()
+    extra = [(name, object, dataclasses.field(default=getattr(today, name)))
+             for name in FilterConfig.__struct_fields__ if name not in have]
+    if not extra:
+        return old
+    return dataclasses.make_dataclass(old.__name__, extra, bases=(old,), frozen=True)
 
 
 def best_us(fn, number: int) -> float:
@@ -55,10 +95,13 @@ def best_us(fn, number: int) -> float:
 
 def main(rev: str = BASELINE) -> None:
     """Print both revisions' times and today / REV."""
-    old_daemon = load(rev, "wheelinsd/daemon/config.py")
-    old_filter = load(rev, "wheelinsd/core/config.py").FilterConfig
+    old_daemon, old_core_config = load(rev, "wheelinsd.daemon.config", "wheelinsd.core.config")
+    old_filter = with_fields_of_today(old_core_config.FilterConfig)
     doc = tomllib.loads((ROOT / "systemd" / "wheelinsd.toml").read_text())
-    table = doc.get("filter", {})
+    doc, dropped = known_to(old_daemon.from_mapping, doc)
+    table, dropped_filter = known_to(old_filter.from_mapping, doc.get("filter", {}))
+    dropped += [f"filter.{k}" for k in dropped_filter]
+    doc["filter"] = table
     rows = [
         ("daemon config from_mapping", lambda: daemon_config.from_mapping(doc),
          lambda: old_daemon.from_mapping(doc), 2000),
@@ -69,6 +112,9 @@ def main(rev: str = BASELINE) -> None:
     rows.append(("FilterConfig attribute read", lambda: new_cfg.wheel_radius_m,
                  lambda: old_cfg.wheel_radius_m, 1_000_000))
     print(f"us per call, best of 5 (today msgspec tables vs {rev})")
+    if dropped:
+        print(f"  keys of systemd/wheelinsd.toml unknown to {rev}, left out for both: "
+              f"{', '.join(dropped)}")
     for name, new, old, number in rows:
         a, b = best_us(new, number), best_us(old, number)
         print(f"  {name:36s} today {a:9.4f}  {rev} {b:9.4f}  ratio {a / b:.2f}")
