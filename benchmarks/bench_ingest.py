@@ -14,17 +14,14 @@ same samples bit for bit; then the bulk cost per sample of a raw dump read in 64
 
 from __future__ import annotations
 
-import importlib.util
-import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
 from benchmarks.bench_decoder import CHUNK, build_stream
+from benchmarks.revision import import_at
 from wheelinsd.ingest import Ingest
 from wheelinsd.sim import simulate
 
@@ -32,39 +29,10 @@ BASELINE = "995aca4"
 ROUNDS = 7
 
 
-def _show(rev: str, path: str) -> str | None:
-    root = Path(__file__).resolve().parents[1]
-    shown = subprocess.run(["git", "-C", str(root), "show", f"{rev}:{path}"],
-                           capture_output=True, text=True)
-    return shown.stdout if shown.returncode == 0 else None
-
-
 def load_ingest(rev: str) -> ModuleType:
-    """The ingest module at git revision `rev` (wheelinsd/ingest.py or its package), with that
-    revision's `fusion` module where it has one (else it would import today's)."""
-    for path in ("wheelinsd/ingest.py", "wheelinsd/ingest/__init__.py"):
-        text = _show(rev, path)
-        if text is not None:
-            break
-    else:
-        raise SystemExit(f"no wheelinsd ingest at revision {rev}")
-    fusion = _show(rev, "wheelinsd/ingest/fusion.py")
-    if fusion is not None:
-        _load(f"fusion_{rev}", fusion)
-        text = text.replace("from wheelinsd.ingest import fusion",
-                            f"import fusion_{rev} as fusion")
-    return _load(f"ingest_{rev}", text)
-
-
-def _load(name: str, text: str) -> ModuleType:
-    file = Path(tempfile.mkdtemp()) / f"{name}.py"
-    file.write_text(text)
-    spec = importlib.util.spec_from_file_location(name, file)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    """The ingest module at git revision `rev` (wheelinsd/ingest.py or its package), imported
+    with that revision's own packages (its fusion, its firmware_protocol)."""
+    return import_at(rev, "wheelinsd.ingest")[0]
 
 
 def per_chunk_us(make: type, frames: list[bytes]) -> tuple[float, np.ndarray]:

@@ -16,16 +16,13 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import importlib
-import subprocess
 import sys
-import tempfile
 import time
 import timeit
 import tomllib
 from pathlib import Path
-from types import ModuleType
 
+from benchmarks.revision import import_at
 from wheelinsd.commands.bench import simulated_samples
 from wheelinsd.core import FilterCore
 from wheelinsd.core.config import FilterConfig
@@ -33,26 +30,6 @@ from wheelinsd.daemon import config as daemon_config
 
 BASELINE = "995aca4"
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def load(rev: str, *names: str) -> list[ModuleType]:
-    """Modules `names` of the package as it was at git revision `rev`, imported with that
-    revision's own package (its modules have moved since), then today's package put back."""
-    tree = Path(tempfile.mkdtemp())
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "wheelinsd"], check=True,
-                             capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
-    ours = {k: v for k, v in sys.modules.items() if k == "wheelinsd" or k.startswith("wheelinsd.")}
-    for k in ours:
-        del sys.modules[k]
-    sys.path.insert(0, str(tree))
-    try:
-        return [importlib.import_module(name) for name in names]
-    finally:
-        sys.path.remove(str(tree))
-        for k in [k for k in sys.modules if k == "wheelinsd" or k.startswith("wheelinsd.")]:
-            del sys.modules[k]
-        sys.modules.update(ours)
 
 
 def known_to(from_mapping, doc: dict) -> tuple[dict, list[str]]:
@@ -95,7 +72,7 @@ def best_us(fn, number: int) -> float:
 
 def main(rev: str = BASELINE) -> None:
     """Print both revisions' times and today / REV."""
-    old_daemon, old_core_config = load(rev, "wheelinsd.daemon.config", "wheelinsd.core.config")
+    old_daemon, old_core_config = import_at(rev, "wheelinsd.daemon.config", "wheelinsd.core.config")
     old_filter = with_fields_of_today(old_core_config.FilterConfig)
     doc = tomllib.loads((ROOT / "systemd" / "wheelinsd.toml").read_text())
     doc, dropped = known_to(old_daemon.from_mapping, doc)
