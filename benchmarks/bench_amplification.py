@@ -18,17 +18,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import importlib.util
 import math
 import socket
 import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import msgpack
 
+from benchmarks.revision import ROOT, import_at
 from wheelinsd.core.pose import VehiclePose
 from wheelinsd.daemon import health
 from wheelinsd.outputs import stream
@@ -70,17 +68,15 @@ def health_datagram(seq: int, publisher_counters: dict) -> bytes:
 
 
 def load_publisher(rev: str) -> type:
-    """`Publisher` from wheelinsd/outputs/udp.py at git revision `rev`."""
-    root = Path(__file__).resolve().parents[1]
-    text = subprocess.run(["git", "-C", str(root), "show", f"{rev}:wheelinsd/outputs/udp.py"],
-                          check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / f"publish_{rev}.py"
-    path.write_text(text)
-    spec = importlib.util.spec_from_file_location(f"publish_{rev}", path)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module.Publisher
+    """`Publisher` at git revision `rev`: wheelinsd/outputs/udp.py, or wheelinsd/publish.py
+    before the move (99e6281), imported with that revision's own package."""
+    for name, path in (("wheelinsd.outputs.udp", "wheelinsd/outputs/udp.py"),
+                       ("wheelinsd.publish", "wheelinsd/publish.py")):
+        there = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{rev}:{path}"],
+                               capture_output=True).returncode == 0
+        if there:
+            return import_at(rev, name)[0].Publisher
+    raise SystemExit(f"no UDP publisher at revision {rev}")
 
 
 async def reflect(make_publisher, request: bytes, timeout_s: float) -> tuple[int, int]:
