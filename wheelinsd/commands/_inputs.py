@@ -57,7 +57,10 @@ def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
     stderr when ``report``."""
     given = {field: getattr(args, flag.lstrip("-").replace("-", "_"), None)
              for field, flag in FLAGS.items()}
-    reader = formats.detect(path, getattr(args, "input_format", None))
+    forced = getattr(args, "input_format", None)
+    if forced is None and not Path(path).exists():  # before any format's options are judged
+        raise UserError(f"{path}: no such file or directory")
+    reader = formats.detect(path, forced)
     unused = [FLAGS[f] for f, v in given.items() if v is not None and f not in reader.options]
     if unused:
         raise UserError(f"{', '.join(unused)}: not an option of a {reader.name} ({path}: "

@@ -100,23 +100,36 @@ def _enough(path: str, samples: np.ndarray) -> None:
         raise UserError(f"{path}: only {len(samples)} IMU samples")
 
 
-def _samples(args: argparse.Namespace) -> tuple[np.ndarray, Resolved, Trajectory | None]:
+def _no_truth(args: argparse.Namespace, multi: MultiCapture | None) -> UserError:
+    """The refusal of a radius calibration that has no reference trajectory."""
+    what = "" if multi is None else " (a capture of two modules)"
+    return UserError(f"--truth: required: {args.capture}{what} carries no reference trajectory")
+
+
+def _samples(args: argparse.Namespace, need_truth: bool
+             ) -> tuple[np.ndarray, Resolved, Trajectory | None]:
     """The recording's samples, its installation (recording < --config < --set), reported, and
-    the truth it carries."""
+    the truth it carries (``need_truth``: refused first, before anything is printed, when it
+    carries none)."""
     try:
         data = read_input(args, args.capture)
     except (OSError, ValueError) as exc:
         raise UserError(str(exc)) from None
     _enough(args.capture, data.kept_samples())
+    if need_truth and data.truth is None:
+        raise _no_truth(args, None)
     installation = for_capture(data, args.config, args.set)
     installation.config()
     installation.report()
     return data.kept_samples(), installation, data.truth
 
 
-def _wheels(args: argparse.Namespace) -> tuple[list[Wheel], MultiCapture | None]:
+def _wheels(args: argparse.Namespace, need_truth: bool = False
+            ) -> tuple[list[Wheel], MultiCapture | None]:
     """The modules to calibrate: the recording's one, or those of a capture of several
-    (``--module`` picks one), each with its installation reported on stderr."""
+    (``--module`` picks one), each with its installation reported on stderr. ``need_truth``:
+    the calibration needs a reference trajectory and ``--truth`` gave none, so a recording
+    that carries none (a capture of several never does) is refused before any report."""
     from wheelinsd.commands._pair import module_installations
 
     multi = read_pair(args, args.capture)
@@ -124,7 +137,7 @@ def _wheels(args: argparse.Namespace) -> tuple[list[Wheel], MultiCapture | None]
         if args.module is not None:
             raise UserError(f"--module {args.module}: {args.capture} is not a capture of "
                             "several modules: it holds one stream, calibrated as a whole")
-        samples, installation, truth = _samples(args)
+        samples, installation, truth = _samples(args, need_truth)
         return [Wheel(args.capture, samples, installation, truth)], None
     picked = [m for m in multi.modules if args.module in (None, m.name)]
     if not picked:
@@ -132,6 +145,8 @@ def _wheels(args: argparse.Namespace) -> tuple[list[Wheel], MultiCapture | None]
                         f"modules are {', '.join(f'{m.name} ({m.side})' for m in multi.modules)}")
     for m in picked:
         _enough(m.data.path, m.data.kept_samples())
+    if need_truth:
+        raise _no_truth(args, multi)
     resolved = module_installations(multi, args.config, args.set, picked)
     return [Wheel(m.data.path, m.data.kept_samples(), resolved[m.name], None, m.name, m.side)
             for m in picked], multi
@@ -232,14 +247,12 @@ def _radius(args: argparse.Namespace, wheel: Wheel, truth: Trajectory,
 def run_radius(args: argparse.Namespace) -> int:
     """Print the radius estimate (and the mounting angles), per module for a pair."""
     given = None if args.truth is None else read_csv(args.truth)
-    wheels, multi = _wheels(args)
+    wheels, multi = _wheels(args, need_truth=given is None)
     results = []
     for wheel in wheels:
         truth = given if given is not None else wheel.truth
-        if truth is None:
-            what = "" if multi is None else " (a capture of two modules)"
-            raise UserError(f"--truth: required: {args.capture}{what} carries no reference "
-                            "trajectory")
+        if truth is None:  # refused by _wheels already; kept for the type checker
+            raise _no_truth(args, multi)
         results.append((wheel, *_radius(args, wheel, truth, multi)))
     _print_modules(args, multi, results)
     return 0

@@ -65,8 +65,10 @@ class Trial:
 
 def trial_files(trial: Path, imu: str) -> tuple[Path, Path]:
     """The IMU file and GNSS.csv of a trial folder; UserError naming what is missing."""
+    if not trial.exists():
+        raise UserError(f"{trial}: no such file or directory (expected a WID trial folder)")
     if not trial.is_dir():
-        raise UserError(f"{trial}: not a directory")
+        raise UserError(f"{trial}: not a directory (expected a WID trial folder)")
     return wid.trial_file(trial, imu), wid.trial_file(trial, "GNSS")
 
 
