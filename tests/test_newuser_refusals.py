@@ -60,3 +60,16 @@ def test_import_wid_of_a_missing_trial_says_it_is_missing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{missing}: no such file or directory" in err
     assert not (tmp_path / "w.wcap").exists()
+
+
+@pytest.mark.parametrize("option, says", [
+    (["--models", "velocity,contakt"], "--models: unknown 'contakt'; choose from velocity"),
+    (["--speed", "0.001"], "argument --speed: 0.001 is out of range"),
+])
+def test_demo_refuses_a_bad_option_before_it_simulates(tmp_path, capsys, option, says):
+    """Not a minute of simulation and then "the daemon exited with status 2" (exit 1)."""
+    assert main(["demo", "--dir", str(tmp_path / "demo"), *option]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and says in err
+    assert not (tmp_path / "demo").exists()
+

@@ -47,11 +47,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _innermost(parser: argparse.ArgumentParser, args: argparse.Namespace
+               ) -> argparse.ArgumentParser:
+    """The parser of the deepest subcommand ``args`` chose (``wheelinsd calibrate radius``)."""
+    while True:
+        chosen = next((a.choices[getattr(args, a.dest)] for a in parser._actions
+                       if isinstance(a, argparse._SubParsersAction)
+                       and getattr(args, a.dest, None) in a.choices), None)
+        if chosen is None:
+            return parser
+        parser = chosen
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for a user error, stated in one line)."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the (sub)command they were given to, with its --help
+            _innermost(parser, args).error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help, --version, --list (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):

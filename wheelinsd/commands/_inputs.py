@@ -15,6 +15,7 @@ from pathlib import Path
 from wheelinsd.bounds import IMU_RATE_HZ
 from wheelinsd.errors import UserError
 from wheelinsd.io import formats
+from wheelinsd.io.capture_files import CaptureData
 from wheelinsd.io.modules import MultiCapture, is_multi, load_modules
 from wheelinsd.io.recording import Recording
 from wheelinsd.io.wid_trial import CLOCK_OFFSET_S
@@ -51,10 +52,29 @@ def add_format_option(p: argparse.ArgumentParser, what: str) -> None:
                    "(TUM for evo), or a registered trajectory writer (docs/formats.md)")
 
 
+def damage_note(data: CaptureData | None, tail: bool = True) -> str | None:
+    """One stderr line saying what a capture or raw dump lost on its link or disk (CRC errors,
+    skipped bytes, missed samples, a tail cut off; ``tail=False``: not the file's tail, said
+    once for a capture of several modules), None when nothing: the filter runs over what is
+    left, and its own counters do not show it."""
+    if data is None:
+        return None
+    c = data.counters
+    parts = [f"{c['crc_errors']} CRC errors" if c["crc_errors"] else "",
+             f"{c['bytes_skipped']} bytes skipped" if c["bytes_skipped"] else "",
+             f"{c['malformed']} malformed frames" if c["malformed"] else "",
+             (f"{c['missed_samples']} samples missed in {c['gaps']} gaps"
+              if c["missed_samples"] else ""),
+             f"{data.truncated_bytes} bytes cut off at the tail"
+             if tail and data.truncated_bytes else ""]
+    said = ", ".join(p for p in parts if p)
+    return f"note: {data.path}: {said} (wheelinsd inspect: the whole report)" if said else None
+
+
 def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
-               report: bool = True) -> Recording:
+               report: bool = True, note_damage: bool = True) -> Recording:
     """The recording at ``path`` with the options in ``args``; what the reader found goes to
-    stderr when ``report``."""
+    stderr when ``report`` (with what a capture lost, `damage_note`, when ``note_damage``)."""
     given = {field: getattr(args, flag.lstrip("-").replace("-", "_"), None)
              for field, flag in FLAGS.items()}
     forced = getattr(args, "input_format", None)
@@ -68,16 +88,18 @@ def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
     options = formats.ReadOptions(**given, keep_samples=keep_samples)
     recording = reader.read(Path(path), options)
     if report:
-        for line in recording.lines:
+        note = damage_note(recording.capture) if note_damage else None
+        for line in [*recording.lines, *([note] if note else [])]:
             print(line, file=sys.stderr)
     return recording
 
 
-def read_pair(args: argparse.Namespace | None, path: str, keep_samples: bool = True
-              ) -> MultiCapture | None:
+def read_pair(args: argparse.Namespace | None, path: str, keep_samples: bool = True,
+              note_damage: bool = True) -> MultiCapture | None:
     """The capture of several modules at ``path`` read per module, or None when ``path`` is
     anything else (then `read_input` reads it). The single-recording options do not apply to
-    it and are refused, naming them. ``keep_samples=False``: counts and spans only."""
+    it and are refused, naming them. ``keep_samples=False``: counts and spans only;
+    ``note_damage``: what each module (and the file's tail) lost to stderr (`damage_note`)."""
     forced = None if args is None else getattr(args, "input_format", None)
     if forced not in (None, "capture") or not is_multi(path):
         return None
@@ -87,4 +109,13 @@ def read_pair(args: argparse.Namespace | None, path: str, keep_samples: bool = T
     if given:
         raise UserError(f"{', '.join(given)}: not an option of a capture of several modules "
                         f"({path})")
-    return load_modules(path, keep_samples=keep_samples)
+    multi = load_modules(path, keep_samples=keep_samples)
+    if note_damage:
+        notes = [damage_note(m.data, tail=False) for m in multi.modules]
+        first = multi.modules[0].data if multi.modules else None
+        if first is not None and first.truncated_bytes:
+            notes.append(f"note: {path}: {first.truncated_bytes} bytes cut off at the tail")
+        for note in notes:
+            if note:
+                print(note, file=sys.stderr)
+    return multi

@@ -104,11 +104,11 @@ def run(args: argparse.Namespace) -> int:
     from wheelinsd.batch.engine import ENGINES, EngineError
     from wheelinsd.batch.items import collect
     from wheelinsd.batch.work import ITEMS_DIR, Job
-    from wheelinsd.core import FilterConfig
-    from wheelinsd.io.tomlfile import filter_table
+    from wheelinsd.io.config_files import load_config_file
 
-    # A bad --config or --set (unreadable, or a value out of range) is a usage error, now.
-    FilterConfig.from_mapping(filter_table(args.config, args.set))
+    # A bad --config or --set (unreadable, or a value out of range) is a usage error, now,
+    # naming the file (or --set) the value came from.
+    load_config_file(args.config, args.set)
     engine = ENGINES[args.engine](args.workers, args.ray_address)
     items = collect(args.inputs)
     out = Path(args.out)

@@ -233,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{args.capture}: only {len(data.kept_samples())} IMU samples")
     installation = for_capture(data, args.config, args.set)
     installation.config()
+    _truth_starts(args, truth, float(data.kept_samples()[0, 0]), args.truth or args.capture)
     installation.report()
     trajectories: dict[str, Trajectory] = {}
     results = run_models(data.kept_samples(), truth, models, installation.table,
@@ -242,6 +243,16 @@ def run(args: argparse.Namespace) -> int:
                          truth_std_m=args.truth_std, truth_offset_std_m=args.truth_offset_std,
                          truth_offset_fwd_std_m=args.truth_offset_fwd_std)
     return report(args, truth, trajectories, results, data.metadata)
+
+
+def _truth_starts(args: argparse.Namespace, truth: Trajectory, t0_s: float, name: str) -> None:
+    """Refuse, naming the truth's file, a truth that does not determine the initial state the
+    runs take from it (before the installation lines and any run)."""
+    if not args.no_truth_init:
+        try:
+            initial_from_truth(truth, t0_s, 0.0)
+        except UserError as exc:
+            raise UserError(f"{name}: {exc}") from None
 
 
 def report(args: argparse.Namespace, truth: Trajectory, trajectories: dict[str, Trajectory],
@@ -290,6 +301,10 @@ def run_pair(args: argparse.Namespace, models: list[str], truth: Trajectory,
     for m in multi.modules:
         if len(m.data.kept_samples()) < 2:
             raise UserError(f"{m.data.path}: only {len(m.data.kept_samples())} IMU samples")
+    for m in multi.modules:  # a bad --config or --set first, as for one module
+        for_capture(m.data, args.config, args.set).config()
+    _truth_starts(args, truth, min(float(m.data.kept_samples()[0, 0]) for m in multi.modules),
+                  args.truth or args.capture)
     tables = module_tables(multi, args.config, args.set)
     trajectories: dict[str, Trajectory] = {}
     results = compare_models(multi, truth, models, tables, args.segment, run_filter,

@@ -24,8 +24,10 @@ import numpy as np
 
 from wheelinsd.analysis.metrics import evaluate
 from wheelinsd.client import Client
+from wheelinsd.errors import UserError
 from wheelinsd.io.trajectory_files import read_csv
 from wheelinsd.sim.demo_capture import demo_files
+from wheelinsd.sources.params import SPEED
 from wheelinsd.trajectory import Trajectory
 
 MODELS = ("velocity", "displacement", "contact")
@@ -141,7 +143,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "demo", help="replay the bundled demo capture through the daemon, print its accuracy",
         description=__doc__)
     p.add_argument("--dir", default="out/demo", help="where the demo files are cached")
-    p.add_argument("--speed", type=float, default=50.0,
+    p.add_argument("--speed", type=SPEED.arg(), default=50.0,
                    help="replay speed (x real time; the replay:// source's range); default 50")
     p.add_argument("--models", default=",".join(MODELS),
                    help="comma-separated measurement models to run (default: all three)")
@@ -151,6 +153,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the demo; prints one line per model and the live-versus-replay check."""
 
+    models = args.models.split(",")
+    unknown = [m for m in models if m not in MODELS]
+    if unknown:  # refused before a minute of simulation, as the daemon would refuse it after
+        raise UserError(f"--models: unknown {', '.join(repr(m) for m in unknown)}; choose from "
+                        f"{', '.join(MODELS)}")
     capture, truth_path = demo_files(args.dir)
     truth = read_csv(truth_path)
     config = write_config(Path(args.dir), truth)
@@ -158,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'model':<13} {'poses':>6} {'drift mean %':>13} {'drift std %':>12} "
           f"{'heading max':>12} {'heading rmse':>13} {'final err m':>12}")
     failed = False
-    for model in args.models.split(","):
+    for model in models:
         started = time.monotonic()
         received = stream_daemon(capture, config, model, args.speed)
         published = offline_poses(capture, config, model)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wheelinsd.commands._inputs import read_pair
+from wheelinsd.commands._inputs import damage_note, read_pair
 from wheelinsd.commands._progress import progress
 from wheelinsd.core import MODELS
 from wheelinsd.errors import UserError
@@ -81,6 +81,7 @@ def _is_capture(path: str) -> bool:
     `wheelinsd.io.formats`), not a trajectory CSV (text whose first line is a header naming
     ``t_s``)."""
     from firmware_protocol.capture import CAPTURE_MAGIC
+    from wheelinsd.io import formats
 
     if Path(path).is_dir():
         return True
@@ -91,6 +92,8 @@ def _is_capture(path: str) -> bool:
         raise UserError(f"{path}: cannot read: {exc.strerror}") from None
     if head.startswith(CAPTURE_MAGIC):
         return True
+    if Path(path).suffix.lower() == ".csv" and formats.detect(path).name == formats.FALLBACK:
+        return False  # a .csv no recording format reads: the trajectory reader says what is wrong
     try:
         first = head.split(b"\n", 1)[0].decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -185,6 +188,9 @@ def _load_capture(args: argparse.Namespace, need_raw: bool) -> Loaded:
     from wheelinsd.io.formats import read_recording
 
     data = read_recording(args.path)
+    note = damage_note(data.capture)
+    if note:
+        print(note, file=sys.stderr)
     core, config = run_filter(args, data, record=True)
     traj = core.trajectory()
     samples = data.kept_samples()

@@ -231,7 +231,7 @@ def _pair_text(s: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Stream the file (bounded memory), print the report; a bad file raises UserError (exit 2),
     and so does a file with nothing decodable in it, after its report."""
-    multi = read_pair(args, args.path, keep_samples=False)
+    multi = read_pair(args, args.path, keep_samples=False, note_damage=False)
     if multi is not None:
         s = pair_summary(multi)
         print(json.dumps(s, sort_keys=True) if args.json else _pair_text(s))
@@ -241,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
             if problem:
                 raise UserError(problem)
         return 0
-    rec = read_input(args, args.path, keep_samples=False, report=not args.json)
+    rec = read_input(args, args.path, keep_samples=False, report=not args.json,
+                     note_damage=False)
     if rec.capture is None:
         r = recording_summary(rec)
         print(json.dumps(r, sort_keys=True) if args.json else _recording_text(r))

@@ -9,6 +9,9 @@ import sys
 from wheelinsd.bounds import Bound
 
 COUNT = Bound(1, 2**63 - 1, "messages to print before exiting", integer=True)
+NOTICE_S = 3.0
+"""Without --timeout: after this long with no message, say so once on stderr and keep waiting
+(a daemon answers a subscribe at once; a silent terminal looks like a hang)."""
 TIMEOUT_S = Bound(0.01, 86400.0, "seconds without a message: below 10 ms no daemon keeps up; "
                   "beyond a day, run without --timeout")
 
@@ -55,19 +58,27 @@ def run(args: argparse.Namespace) -> int:
 
     url = args.url or f"udp://{DEFAULT_HOST}:{DEFAULT_PORT}"
     printed = 0
-    with Client(url, kinds=args.kind, timeout_s=args.timeout) as client:
-        try:
-            for message in client:
-                if args.json:
-                    line = json.dumps(to_json_safe(message), separators=(",", ":"))
-                else:
-                    line = format_message(message)
-                sys.stdout.write(line + "\n")
-                sys.stdout.flush()
-                printed += 1
-                if args.count is not None and printed >= args.count:
-                    return 0
-        except (TimeoutError, SubscriptionRefused) as exc:
-            print(f"wheelinsd listen: {exc}", file=sys.stderr)
-            return 1
-    return 0
+    notice = args.timeout is None
+    with Client(url, kinds=args.kind, timeout_s=NOTICE_S if notice else args.timeout) as client:
+        while True:
+            try:
+                for message in client:
+                    if args.json:
+                        line = json.dumps(to_json_safe(message), separators=(",", ":"))
+                    else:
+                        line = format_message(message)
+                    sys.stdout.write(line + "\n")
+                    sys.stdout.flush()
+                    printed += 1
+                    if args.count is not None and printed >= args.count:
+                        return 0
+            except TimeoutError as exc:
+                if not notice:
+                    print(f"wheelinsd listen: {exc}", file=sys.stderr)
+                    return 1
+                print(f"wheelinsd listen: {exc}; still waiting (Ctrl-C to stop, --timeout S "
+                      "to give up)", file=sys.stderr, flush=True)
+                notice, client.timeout_s = False, None
+            except SubscriptionRefused as exc:
+                print(f"wheelinsd listen: {exc}", file=sys.stderr)
+                return 1

@@ -186,11 +186,12 @@ class Resolved:
         """FilterConfig of the table and `overrides` that are not None; a bad value raises
         ConfigError naming the file (or --set) it came from."""
         table = self.table
-        table.update({k: v for k, v in overrides.items() if v is not None})
+        given = {k: v for k, v in overrides.items() if v is not None}
+        table.update(given)
         try:
             return FilterConfig.from_mapping(table)
         except ConfigError as exc:
-            layer = self.origin(exc.key) if exc.key not in overrides else None
+            layer = self.origin(exc.key) if exc.key not in given else None
             if layer is None or layer is self.base:
                 raise
             where = "--set" if layer.label == "--set" else f"{layer.label}: [filter]"

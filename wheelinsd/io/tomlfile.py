@@ -44,7 +44,14 @@ def filter_table(paths: Sequence[str | Path] = (), settings: Sequence[str] = ())
     """The merged ``[filter]`` tables of ``paths`` (later files win), then ``settings``."""
     table: dict[str, Any] = {}
     for path in paths:
-        section = read_toml(path).get("filter", {})
+        document = read_toml(path)
+        if "filter" not in document:  # a typo'd table name or the wrong file: nothing applies
+            has = [f"[{k}]" if isinstance(v, dict) else f"{k} outside any table"
+                   for k, v in document.items()]
+            raise UserError(f"config file {str(path)!r}: no [filter] table (it has "
+                            f"{', '.join(has) or 'nothing'}); a --config file gives the "
+                            "filter's keys in [filter]")
+        section = document["filter"]
         if not isinstance(section, dict):
             raise UserError(f"config file {str(path)!r}: [filter] must be a table")
         table.update(section)

@@ -29,6 +29,20 @@ def write_csv(path: str | Path, traj: Trajectory) -> None:
         np.savetxt(fh, table, delimiter=",", fmt="%.9g")
 
 
+MAY_BE_NAN = ("roll_deg", "pitch_deg")
+"""The columns a trajectory may leave NaN: an angle the filter does not estimate (docs/formats.md);
+every other value must be a finite number."""
+
+
+def _number(path: Path, line: int, column: str, text: str) -> float:
+    """One cell as a float; a blank or a word is a UserError naming the line and column."""
+    try:
+        return float(text)
+    except ValueError:
+        what = "is blank" if not text.strip() else f"{text.strip()[:40]!r} is not a number"
+        raise UserError(f"{path}: line {line}: {column} {what}") from None
+
+
 def read_csv(path: str | Path) -> Trajectory:
     """Read a truth CSV file; a missing column or a bad number is reported with file and line."""
     path = Path(path)
@@ -50,22 +64,29 @@ def read_csv(path: str | Path) -> Trajectory:
         for row in reader:
             if not row:
                 continue
-            try:
-                rows.append([float(row[i]) for i in index])
-            except (ValueError, IndexError):
-                raise UserError(f"{path}: line {reader.line_num}: expected {len(header)} "
-                                "numbers") from None
+            if len(row) != len(header):
+                raise UserError(f"{path}: line {reader.line_num}: {len(row)} fields, the "
+                                f"header has {len(header)}")
+            rows.append([_number(path, reader.line_num, header[i], row[i]) for i in index])
             lines.append(reader.line_num)
     except csv.Error as exc:
         raise UserError(f"{path}: line {reader.line_num}: not CSV: {exc}") from None
     if not rows:
         raise UserError(f"{path}: no rows after the header")
     table = np.array(rows, dtype=float).reshape(-1, len(wanted))
+    finite = [i for i, name in enumerate(wanted) if name not in MAY_BE_NAN]
+    bad_row, bad_col = np.nonzero(~np.isfinite(table[:, finite]))
+    if len(bad_row):  # a NaN position or distance would turn every metric into NaN
+        i, j = int(bad_row[0]), finite[int(bad_col[0])]
+        raise UserError(f"{path}: line {lines[i]}: {wanted[j]} {float(table[i, j])!r} is not "
+                        f"finite (only {' and '.join(MAY_BE_NAN)} may be nan: not "
+                        "estimated)")
     t = table[:, 0]
-    bad = np.flatnonzero(~np.isfinite(t) | (np.diff(t, prepend=-np.inf) < 0))
-    if len(bad):  # every reader interpolates in time: it must be finite and not go back
-        raise UserError(f"{path}: line {lines[bad[0]]}: t_s {float(t[bad[0]])!r} is not finite or "
-                        "goes back in time")
+    bad = np.flatnonzero(np.diff(t, prepend=-np.inf) < 0)
+    if len(bad):  # every reader interpolates in time: it must not go back
+        i = int(bad[0])
+        raise UserError(f"{path}: line {lines[i]}: t_s {float(t[i])!r} is not finite or goes "
+                        f"back in time (after {float(t[i - 1])!r})")
     std = {name: table[:, len(COLUMNS) + i] for i, name in enumerate(wanted[len(COLUMNS) :])}
     return Trajectory(**{name: table[:, i] for i, name in enumerate(COLUMNS)}, std=std)
 
