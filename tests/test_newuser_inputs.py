@@ -160,3 +160,23 @@ def test_replay_says_what_a_damaged_capture_lost(capture, tmp_path, capsys):
                          "off at the tail (wheelinsd inspect: the whole report)"]
     assert main(["replay", str(capture[0])]) == 0  # an intact capture: no note
     assert "note:" not in capsys.readouterr().err
+
+
+GNSS_HEADER = ("Timestamp,Lat_GNSS,Long_GNSS,Height_GNSS,Acc_X,Acc_Y,Acc_Z,Gyro_X,Gyro_Y,Gyro_Z,"
+               "Magn_X,Magn_Y,Magn_Z")
+
+
+def test_a_gnss_log_cut_off_mid_row_is_refused_not_read_as_a_height(tmp_path):
+    """WID's GNSS.csv has 13 fields a row; the reader uses the first four. A file cut off after
+    the height's first digit must not give a fix at 4 m (a 440 m jump in the truth)."""
+    from wheelinsd.io import wid
+
+    rows = [f"{i / 10:.1f},32.7655346,{35.0136362 + 1e-5 * (i // 20):.7f},457.79,"
+            "0,0,1,0,0,0,0,0,0" for i in range(200)]
+    path = tmp_path / "GNSS.csv"
+    path.write_text("\n".join([GNSS_HEADER, *rows]) + "\n")
+    assert len(wid.read_gnss(path).t_s) > 3  # whole rows: read
+    path.write_text("\n".join([GNSS_HEADER, *rows, "20.0,32.7663255,35.0122379,4"]))
+    with pytest.raises(UserError, match=r"GNSS\.csv: line 202: 4 fields, the header has 13 "
+                                        r"\(the file cut off in this row\?\)"):
+        wid.read_gnss(path)

@@ -78,8 +78,14 @@ class GnssLog:
     GNSS_MAX_HEIGHT_M): they hold the previous position, i.e. are no fix."""
 
 
-def _numbers(path: Path, lineno: int, line: str, width: int) -> list[float]:
+def _numbers(path: Path, lineno: int, line: str, width: int, fields: int | None = None
+             ) -> list[float]:
+    """The first ``width`` numbers of a row; ``fields``: the row must have that many (the
+    header's), so that a row cut short (a file truncated mid-row) is not read as numbers."""
     parts = [p.strip() for p in line.rstrip().rstrip(",").split(",")]
+    if fields is not None and len(parts) != fields:
+        raise UserError(f"{path}: line {lineno}: {len(parts)} fields, the header has {fields}"
+                        + (" (the file cut off in this row?)" if len(parts) < fields else ""))
     if len(parts) < width:
         raise UserError(f"{path}: line {lineno}: expected {width} values, found {len(parts)}")
     try:
@@ -184,8 +190,9 @@ def read_gnss(path: str | Path, row_rate_hz: float = GNSS_ROW_RATE_HZ) -> GnssLo
         raise UserError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
     cols = [header.index(c) for c in GNSS_COLUMNS]
     width = max(cols) + 1
-    rows = [_numbers(path, i + 1, line, width) for i, line in enumerate(lines[1:], start=1)
-            if line.strip()]
+    fields = len(lines[0].rstrip().rstrip(",").split(","))
+    rows = [_numbers(path, i + 1, line, width, fields)
+            for i, line in enumerate(lines[1:], start=1) if line.strip()]
     data = np.array(rows, dtype=float).reshape(-1, width)[:, cols]
     if len(data) < 2:
         raise UserError(f"{path}: fewer than 2 GNSS rows")
