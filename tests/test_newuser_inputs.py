@@ -180,3 +180,15 @@ def test_a_gnss_log_cut_off_mid_row_is_refused_not_read_as_a_height(tmp_path):
     with pytest.raises(UserError, match=r"GNSS\.csv: line 202: 4 fields, the header has 13 "
                                         r"\(the file cut off in this row\?\)"):
         wid.read_gnss(path)
+
+
+def test_a_trajectory_csv_given_as_the_recording_is_named(capture, capsys):
+    """Not read as a raw dump of link bytes ("no IMU samples in the file")."""
+    cap, truth = capture
+    for argv in (["replay", str(truth)], ["inspect", str(truth)],
+                 ["calibrate", "radius", str(truth), "--truth", str(truth)]):
+        assert main(argv) == 2
+        out, err = capsys.readouterr()
+        assert err.strip().endswith(f"error: {truth}: a trajectory CSV (its header names t_s), "
+                                    "not a recording; a truth goes to --truth or --init-from, "
+                                    "an estimate to eval or export"), err

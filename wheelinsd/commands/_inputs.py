@@ -71,6 +71,17 @@ def damage_note(data: CaptureData | None, tail: bool = True) -> str | None:
     return f"note: {data.path}: {said} (wheelinsd inspect: the whole report)" if said else None
 
 
+def _trajectory_csv(path: str) -> bool:
+    """True when ``path`` is a file that starts with a trajectory CSV's header."""
+    from wheelinsd.io.trajectory_files import looks_like_csv
+
+    try:
+        with open(path, "rb") as fh:
+            return looks_like_csv(fh.read(formats.HEAD_BYTES * 64))
+    except OSError:
+        return False  # the reader names the problem
+
+
 def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
                report: bool = True, note_damage: bool = True) -> Recording:
     """The recording at ``path`` with the options in ``args``; what the reader found goes to
@@ -81,6 +92,9 @@ def read_input(args: argparse.Namespace, path: str, keep_samples: bool = True,
     if forced is None and not Path(path).exists():  # before any format's options are judged
         raise UserError(f"{path}: no such file or directory")
     reader = formats.detect(path, forced)
+    if reader.name == formats.FALLBACK and forced is None and _trajectory_csv(path):
+        raise UserError(f"{path}: a trajectory CSV (its header names t_s), not a recording; "
+                        "a truth goes to --truth or --init-from, an estimate to eval or export")
     unused = [FLAGS[f] for f, v in given.items() if v is not None and f not in reader.options]
     if unused:
         raise UserError(f"{', '.join(unused)}: not an option of a {reader.name} ({path}: "

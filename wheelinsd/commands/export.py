@@ -17,7 +17,7 @@ from wheelinsd.core import MODELS
 from wheelinsd.errors import UserError
 from wheelinsd.io.modules import MultiCapture
 from wheelinsd.io.paths import check_outputs
-from wheelinsd.io.trajectory_files import read_csv
+from wheelinsd.io.trajectory_files import looks_like_csv, read_csv
 from wheelinsd.trajectory import Trajectory
 
 FORMATS = ("csv", "tum", "mcap", "rosbag2")
@@ -94,11 +94,7 @@ def _is_capture(path: str) -> bool:
         return True
     if Path(path).suffix.lower() == ".csv" and formats.detect(path).name == formats.FALLBACK:
         return False  # a .csv no recording format reads: the trajectory reader says what is wrong
-    try:
-        first = head.split(b"\n", 1)[0].decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return True
-    return "t_s" not in [c.strip() for c in first.split(",")]
+    return not looks_like_csv(head)
 
 
 def load(args: argparse.Namespace, need_raw: bool) -> Loaded:

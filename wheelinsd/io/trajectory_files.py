@@ -43,6 +43,15 @@ def _number(path: Path, line: int, column: str, text: str) -> float:
         raise UserError(f"{path}: line {line}: {column} {what}") from None
 
 
+def looks_like_csv(head: bytes) -> bool:
+    """True when a file's first bytes are a trajectory CSV's header (a line naming ``t_s``)."""
+    try:
+        first = head.split(b"\n", 1)[0].decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return False
+    return "t_s" in [c.strip() for c in first.split(",")]
+
+
 def read_csv(path: str | Path) -> Trajectory:
     """Read a truth CSV file; a missing column or a bad number is reported with file and line."""
     path = Path(path)
