@@ -20,7 +20,8 @@ def free_udp_port() -> int:
 
 
 @pytest.mark.parametrize("heading", [None, "0"])
-def test_origin_answer_says_what_a_missing_heading_withholds(tmp_path, capsys, heading):
+def test_origin_answer_says_what_a_missing_heading_withholds(tmp_path, capsys, monkeypatch,
+                                                             heading):
     config = tmp_path / "w.toml"
     config.write_text("[control]\nallow_set_origin = true\n")
     port = free_udp_port()
@@ -35,10 +36,19 @@ def test_origin_answer_says_what_a_missing_heading_withholds(tmp_path, capsys, h
         capsys.readouterr()
         status = main(["origin", "52.2297,21.0122,110", url, "--timeout", "10"])
         out, err = capsys.readouterr()
+        # a command that is never answered: the health messages it now also reads (at 1 Hz)
+        # must not keep it waiting past --timeout
+        from wheelinsd.client import Client
+
+        with monkeypatch.context() as patch:
+            patch.setattr(Client, "set_origin", lambda self, *origin: None)
+            lost = main(["origin", "1,2,3", url, "--timeout", "2"])
+        lost_err = capsys.readouterr().err
     finally:
         daemon.terminate()
         daemon.wait(30)
     assert status == 0, err
+    assert lost == 1 and "did not answer the set_origin command in 2 s" in lost_err
     lines = out.strip().splitlines()
     assert lines[0] == "origin set: 52.229700000,21.012200000,110.000"
     if heading is None:

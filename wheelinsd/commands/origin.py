@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import time
 from collections.abc import Iterator
 
 from wheelinsd.bounds import Bound
@@ -64,15 +65,18 @@ def run(args: argparse.Namespace) -> int:
     origin = Origin.parse(args.origin, "origin")
     url = args.url or "udp://127.0.0.1:29470"
     reference: str | None = None
+    deadline = time.monotonic() + args.timeout  # health messages must not keep it waiting
     try:
         with Client(url, kinds=["origin", "health"], timeout_s=args.timeout) as client:
             client.set_origin(*dataclasses.astuple(origin))
             messages = iter(client)
             for message in messages:
-                if message["kind"] == "health":
-                    reference = str(message.get("heading_reference", ""))
-                    continue
-                break
+                if message["kind"] == "origin":
+                    break
+                reference = str(message.get("heading_reference", ""))
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{url} did not answer the set_origin command in "
+                                       f"{args.timeout:g} s (its health messages arrive)")
             result = str(message["result"])
             if result == "set":
                 print(f"origin set: {Origin(*message['origin']).describe()}", flush=True)
