@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from wheelinsd.commands._inputs import read_pair
+from wheelinsd.commands._inputs import damage_note, read_pair
 from wheelinsd.commands._progress import progress
 from wheelinsd.core import MODELS
 from wheelinsd.errors import UserError
 from wheelinsd.io.modules import MultiCapture
 from wheelinsd.io.paths import check_outputs
-from wheelinsd.io.trajectory_files import read_csv
+from wheelinsd.io.trajectory_files import looks_like_csv, read_csv
 from wheelinsd.trajectory import Trajectory
 
 FORMATS = ("csv", "tum", "mcap", "rosbag2")
@@ -81,6 +81,7 @@ def _is_capture(path: str) -> bool:
     `wheelinsd.io.formats`), not a trajectory CSV (text whose first line is a header naming
     ``t_s``)."""
     from firmware_protocol.capture import CAPTURE_MAGIC
+    from wheelinsd.io import formats
 
     if Path(path).is_dir():
         return True
@@ -91,11 +92,9 @@ def _is_capture(path: str) -> bool:
         raise UserError(f"{path}: cannot read: {exc.strerror}") from None
     if head.startswith(CAPTURE_MAGIC):
         return True
-    try:
-        first = head.split(b"\n", 1)[0].decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return True
-    return "t_s" not in [c.strip() for c in first.split(",")]
+    if Path(path).suffix.lower() == ".csv" and formats.detect(path).name == formats.FALLBACK:
+        return False  # a .csv no recording format reads: the trajectory reader says what is wrong
+    return not looks_like_csv(head)
 
 
 def load(args: argparse.Namespace, need_raw: bool) -> Loaded:
@@ -185,6 +184,9 @@ def _load_capture(args: argparse.Namespace, need_raw: bool) -> Loaded:
     from wheelinsd.io.formats import read_recording
 
     data = read_recording(args.path)
+    note = damage_note(data.capture)
+    if note:
+        print(note, file=sys.stderr)
     core, config = run_filter(args, data, record=True)
     traj = core.trajectory()
     samples = data.kept_samples()
