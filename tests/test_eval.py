@@ -108,7 +108,7 @@ def test_drive_shorter_than_a_segment_is_a_user_error():
 def test_non_increasing_truth_time_names_the_row():
     truth = straight()
     truth.t_s[5] = truth.t_s[4]
-    with pytest.raises(UserError, match="row 5"):
+    with pytest.raises(UserError, match="data row 6 "):
         evaluate(truth, straight())
 
 
@@ -289,3 +289,15 @@ def test_no_sigma_columns_give_no_coverage_and_the_summary_says_so(tmp_path, cap
     assert main(["eval", str(tmp_path / "est.csv"), "--truth", str(tmp_path / "truth.csv"),
                  "--truth-std", "-1"]) == 2
     assert "--truth-std" in capsys.readouterr().err
+
+
+def test_a_truth_whose_time_repeats_is_refused_naming_the_file_and_row(tmp_path, capsys):
+    from wheelinsd.cli import main
+
+    path = tmp_path / "truth.csv"
+    path.write_text("t_s,north_m,east_m,down_m,roll_deg,pitch_deg,heading_deg,speed_mps,"
+                    "distance_m\n0,0,0,0,0,0,0,0,0\n1,1,0,0,0,0,0,1,1\n1,1,0,0,0,0,0,1,1\n"
+                    "2,2,0,0,0,0,0,1,2\n")
+    assert main(["eval", "--truth", str(path), str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: truth times must increase strictly: data row 3" in err

@@ -67,8 +67,8 @@ def align(truth: Trajectory, est: Trajectory) -> Aligned:
     if np.any(np.diff(truth.t_s) <= 0):
         bad = int(np.argmax(np.diff(truth.t_s) <= 0)) + 1
         raise UserError(
-            f"truth times must increase strictly: row {bad} has t_s={truth.t_s[bad]:.6f} "
-            f"after {truth.t_s[bad - 1]:.6f}"
+            f"truth times must increase strictly: data row {bad + 1} (after the header) has "
+            f"t_s={truth.t_s[bad]:.6f} after {truth.t_s[bad - 1]:.6f}"
         )
     t0, t1 = truth.t_s[0], truth.t_s[-1]
     keep = (est.t_s >= t0) & (est.t_s <= t1)

@@ -89,10 +89,15 @@ def run(args: argparse.Namespace) -> int:
     check_truth_uncertainty(args)
     truth = read_csv(args.truth)
     est = read_csv(args.traj)
-    metrics = evaluate(truth, est, segment_m=args.segment,
-                       heading_min_speed_mps=args.heading_min_speed,
-                       truth_std_m=args.truth_std, truth_offset_std_m=args.truth_offset_std,
-                       truth_offset_fwd_std_m=args.truth_offset_fwd_std)
+    try:
+        metrics = evaluate(truth, est, segment_m=args.segment,
+                           heading_min_speed_mps=args.heading_min_speed,
+                           truth_std_m=args.truth_std, truth_offset_std_m=args.truth_offset_std,
+                           truth_offset_fwd_std_m=args.truth_offset_fwd_std)
+    except UserError as exc:
+        if str(exc).startswith("truth"):  # the metrics do not know the file: name it
+            raise UserError(f"{args.truth}: {exc}") from None
+        raise
     if args.plot:
         from wheelinsd.analysis.plots import plot_evaluation
 
