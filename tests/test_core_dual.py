@@ -468,3 +468,22 @@ def test_the_heading_change_rows_jacobian_on_the_track_error_matches_a_differenc
     assert len(seen) >= 5
     for analytic, numeric in seen:
         assert analytic == pytest.approx(numeric, rel=1e-4, abs=1e-9)
+
+
+def test_the_sides_test_weighs_turns_and_takes_no_evidence_from_an_outlier():
+    """A row of a 0.01 rad turn that the gyros and the odometry both see adds
+    ((z + 2 odo)^2 - z^2) / 2 S = 2 for the configured sides. A row the gate would reject
+    under both hypotheses adds nothing. Such a row is a wheel slipping: 0.2 rad of innovation,
+    20 sigma, and 10 sigma were the sides swapped. Counted, it would have added -150, past the
+    bound of -13.8, so one slip would have swapped the sides."""
+    from wheelinsd.core.dual import HeadingChange
+
+    pair = simulate_pair("loops", seed=0, duration=12.0)
+    core = DualCore({s: _config(pair.runs[s]) for s in SIDES}, AxleConfig(pair.track_width_m))
+    s_yaw = 0.01 ** 2
+    core._test_sides(HeadingChange(0.0, np.zeros(1), s_yaw, 0.01, -0.01), s_yaw)
+    assert core.sides_llr == pytest.approx(2.0) and core.sides_verdict == ""
+    core._test_sides(HeadingChange(0.2, np.zeros(1), s_yaw, -0.15, 0.15), s_yaw)
+    assert core.sides_llr == pytest.approx(2.0) and core.sides_verdict == ""
+    core._test_sides(HeadingChange(0.0, np.zeros(1), s_yaw, -0.05, 0.05), s_yaw)
+    assert core.sides_llr == pytest.approx(52.0) and core.sides_verdict == "configured"

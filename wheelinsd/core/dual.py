@@ -605,12 +605,16 @@ class DualCore:
         so its innovation would be z + 2 odometric. Each row adds log N(z; 0, S) - log N(z +
         2 odometric; 0, S), S the row's innovation variance; the test decides at +-log(1 /
         `SIDES_FALSE_ALARM`). Only turns carry evidence (on a straight road both hypotheses
-        predict no change). Swapped: status "fault", reason ``sides_swapped``, and no more axle
+        predict no change); a row the gate would reject under both (a wheel slipping) carries
+        none. Swapped: status "fault", reason ``sides_swapped``, and no more axle
         updates (with the wrong geometry they pull both wheels off); the centre is still the
         combination of the two wheels, whose implied centres then lie a track off either way."""
         if self.sides_verdict or not s_yaw > 0.0:
             return
         other = _wrap(yaw.z + 2.0 * yaw.odometric)
+        gate = chi2_threshold(1, self.wheels["right"].core.config.gate_probability)
+        if min(yaw.z, other, key=abs) ** 2 > gate * s_yaw:
+            return  # an outlier either way (a wheel slipping in the turn): no evidence
         self.sides_llr += (other * other - yaw.z * yaw.z) / (2.0 * s_yaw)
         bound = math.log(1.0 / SIDES_FALSE_ALARM)
         if self.sides_llr >= bound:
