@@ -98,7 +98,7 @@ def test_inspect_reports_each_module_of_a_pair(pair_files, tmp_path, capsys):
             assert m["samples"] + m["missed_samples"] == len(run.samples())
     assert main(["inspect", str(bad)]) == 0
     text = capsys.readouterr().out
-    assert "track width   0.4 m (sim)" in text
+    assert "track width   0.4 m (sim), +- 0.01 m (the fusion's default" in text
     assert "module left (left)" in text and "module right (right)" in text
     assert text.count("CRC errors    1") == 1 and text.count("CRC errors    0") == 1
 

@@ -96,11 +96,15 @@ def test_a_given_clock_offset_is_used_and_recordings_that_do_not_turn_are_refuse
     paths = _own_recordings(pair, tmp_path)
     out = tmp_path / "given.wcap"
     assert main(["import", "pair", str(paths["left"]), str(paths["right"]), "--track-width",
-                 "0.4", "--clock-offset", "2.3", "--out", str(out)]) == 0
+                 "0.4", "--track-width-std", "0.005", "--clock-offset", "2.3",
+                 "--out", str(out)]) == 0
     capsys.readouterr()
     multi = load_modules(out)
     assert multi.metadata["pair_clock"] == {"offset_s": 2.3, "from": "--clock-offset",
                                             "describe": "given"}
+    assert multi.track_width_std_m == 0.005
+    assert main(["inspect", str(out)]) == 0
+    assert "track width   0.4 m (--track-width), +- 0.005 m\n" in capsys.readouterr().out
     still = simulate_pair("slope", seed=2, duration=8.0)  # it stands still at the start
     for side in SIDES:
         write_capture(still.runs[side], tmp_path / f"still-{side}.wcap")

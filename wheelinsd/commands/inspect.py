@@ -199,16 +199,26 @@ def pair_summary(multi: MultiCapture) -> dict:
         "path": multi.path, "kind": first.kind, "format_version": MULTI_DEVICE_VERSION,
         "file_bytes": first.file_bytes, "truncated_bytes": first.truncated_bytes,
         "track_width_m": multi.track_width_m, "track_from": multi.track_from,
+        "track_width_std_m": multi.track_width_std_m,
         "timeline": meta.get("timeline"), "modules": modules,
         "metadata": {k: v for k, v in meta.items()
                      if k not in ("devices", "vehicle", "timeline", METADATA_KEY)}}
+
+
+def _default_track_std() -> float:
+    from wheelinsd.core.dual import AxleConfig
+
+    return AxleConfig(1.0).track_width_std_m  # any valid track: the default does not depend
 
 
 def _pair_text(s: dict) -> str:
     timeline = s["timeline"]
     lines = [f"{s['path']} ({s['kind']} of {len(s['modules'])} modules, format version "
              f"{s['format_version']}, {s['file_bytes']} bytes)",
-             f"  track width   {s['track_width_m']:g} m ({s['track_from']})",
+             f"  track width   {s['track_width_m']:g} m ({s['track_from']}), +- "
+             + (f"{s['track_width_std_m']:g} m" if s["track_width_std_m"] is not None
+                else f"{_default_track_std():g} m (the fusion's default: the capture records "
+                "no track_width_std_m)"),
              "  timeline      " + ("each device's time_origin_s on one clock (as imported or "
                                    "simulated)" if timeline is None
                                    else json.dumps(timeline, sort_keys=True)),
