@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -174,3 +175,41 @@ def test_wheel_ins_binaries_of_the_two_wheels_become_a_pair(pair, tmp_path, caps
         got = multi.by_side(side).data.kept_samples()
         own = read_recording(files[side], ReadOptions(rate_hz=200.0)).kept_samples()
         np.testing.assert_array_equal(got[:, 1:], own[:, 1:])
+
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+TRIAL = SHARED / "data" / "wid" / "trial02"
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.mark.skipif(not (TRIAL / "IMU4.csv").is_file(),
+                    reason="WID trial02 not present in ../shared/data/wid")
+def test_wid_hubs_paired_one_by_one_align_as_import_wid_and_a_wrong_pairing_is_found(
+        tmp_path, capsys):
+    """Real data: WID trial02's rear hubs imported one by one, then paired. The rotation
+    rates give the clock offset that `import wid --imu IMU4,IMU2` finds on the spin axis
+    alone (-0.0159 s), and paired the wrong way round, the sides test finds it in the first
+    turns (at 21 s; the car moves from 14.6 s)."""
+    from wheelinsd.commands._pair import fused_core, module_tables
+
+    for hub in ("IMU4", "IMU2"):
+        assert main(["import", "wid", str(TRIAL), "--imu", hub, "--config",
+                     str(CONFIGS / "wid-xsens-dot.toml"), "--config",
+                     str(CONFIGS / f"wid-{hub.lower()}.toml"),
+                     "--out", str(tmp_path / f"{hub}.wcap")]) == 0
+    capsys.readouterr()
+    verdict = {}
+    for name, (left, right) in {"right": ("IMU4", "IMU2"), "wrong": ("IMU2", "IMU4")}.items():
+        out = tmp_path / f"{name}.wcap"
+        assert main(["import", "pair", str(tmp_path / f"{left}.wcap"),
+                     str(tmp_path / f"{right}.wcap"), "--track-width", "1.49",
+                     "--out", str(out)]) == 0
+        multi = load_modules(out)
+        offset = multi.metadata["pair_clock"]["offset_s"]  # t_right = t_left + offset
+        assert offset == pytest.approx(-0.0159 if left == "IMU4" else 0.0159, abs=0.001)
+        core = fused_core(multi, module_tables(multi, [str(CONFIGS / "wid-xsens-dot.toml")],
+                                               []))
+        verdict[name] = core.sides_verdict
+        assert core.counters["sides_swapped"] == (name == "wrong")
+    assert verdict == {"right": "configured", "wrong": "swapped"}
+    assert "sides_swapped at t=21." in capsys.readouterr().err
