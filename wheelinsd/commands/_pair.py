@@ -9,6 +9,8 @@ judged at the same point of the vehicle. docs/filter.md, "Two wheels".
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import sys
 from collections.abc import Callable
@@ -131,7 +133,8 @@ def compare_models(multi: MultiCapture, truth: Trajectory, models: list[str],
     def judged(run, cfgs: dict[str, dict]) -> tuple[Trajectory, dict, dict]:
         fit = None
         if fit_heading_m is not None:
-            first, _ = run(cfgs)
+            with contextlib.redirect_stderr(io.StringIO()):  # its warnings: the final run's
+                first, _ = run(cfgs)
             fit = initial_heading_fit(truth, first, distance_m=fit_heading_m)
             cfgs = {s: {**t, "initial_heading_deg": float(wrap_deg(
                 float(t["initial_heading_deg"]) + fit.correction_deg))} for s, t in cfgs.items()}
