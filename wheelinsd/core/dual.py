@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -1003,18 +1003,14 @@ def axle_centre_track(tr: Trajectory, t: np.ndarray, offset: float, gap: float
 
 
 def centre_step(arcs: Sequence[tuple[float, float, float, float]]) -> float:
-    """The axle centre's travelled distance over one step from its wheels' (odometer arc, speed,
-    heading change, lateral offset + right) there; each arc is its odometer's, which counts
-    |speed|, signed by the speed. A rigid axle's centre moves by the mean of its two wheels'
-    signed arcs (a pivot, the wheels turning opposite ways, moves it by nothing, where the mean
-    of the odometers would count each wheel's arc); with one wheel, by that wheel's arc plus
-    its offset times the heading change, s_c = s_w + d dpsi (the inner wheel of a turn travels
-    less). The heading change enters only then: with two wheels a correction of one wheel's
-    heading (the axle taking a wheel over) would count as travel."""
-    signed = [math.copysign(arc, speed) for arc, speed, _, _ in arcs]
-    if len(arcs) == 1:
-        return abs(signed[0] + arcs[0][3] * arcs[0][2])
-    return abs(sum(signed) / len(signed)) if signed else 0.0
+    """The axle centre's travelled distance over one step from the (odometer arc, speed,
+    heading change, lateral offset + right) of each wheel that covers it: `_centre_steps` of
+    one step (the live pose's)."""
+    if not arcs:
+        return 0.0
+    return float(_centre_steps([
+        (np.ones(1, dtype=bool), np.array([math.copysign(arc, speed)]), np.array([turn]),
+         offset) for arc, speed, turn, offset in arcs])[0])
 
 
 WheelTrack = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]
@@ -1022,27 +1018,38 @@ WheelTrack = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, f
 
 
 def centre_distance(wheels: Sequence[WheelTrack]) -> np.ndarray:
-    """`centre_step` summed on a common time grid, from each wheel's (odometer, speed,
+    """`_centre_steps` summed on a common time grid, from each wheel's (odometer, speed,
     heading rad, ok, core, offset) there; a wheel counts over a step where it is ``ok`` at both
-    ends on the same ``core`` (a new core's odometer starts again at 0); a step no wheel covers
-    adds nothing."""
+    ends on the same ``core`` (a new core's odometer starts again at 0)."""
     steps = []
     for dist, speed, heading, ok, core, offset in wheels:
         valid = ok[1:] & ok[:-1] & (core[1:] == core[:-1])
-        turn = (np.diff(heading) + np.pi) % (2.0 * np.pi) - np.pi
         signed = np.copysign(np.diff(np.nan_to_num(dist)), np.nan_to_num(speed[1:]))
-        steps.append((valid, signed, signed + offset * turn))
+        steps.append((valid, signed, np.diff(heading), offset))
     if not steps:
         return np.zeros(0)
-    both = np.all([v for v, _, _ in steps], axis=0)
-    mean = np.abs(sum(np.where(v, a, 0.0) for v, a, _ in steps)) / len(steps)
-    alone = np.abs(sum(np.where(v, c, 0.0) for v, _, c in steps))
-    any_ = np.any([v for v, _, _ in steps], axis=0)
-    step = np.where(both, mean, np.where(any_, alone, 0.0))
-    return np.concatenate([[0.0], np.cumsum(step)])
+    return np.concatenate([[0.0], np.cumsum(_centre_steps(steps))])
 
 
-def _wrap(a: float) -> float:
+def _centre_steps(wheels: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray, float]]
+                  ) -> np.ndarray:
+    """Per step, the axle centre's travelled distance from each wheel's (covers the step,
+    its odometer's arc signed by its speed, heading change, lateral offset + right). A rigid
+    axle's centre moves by the mean of its two wheels' signed arcs (a pivot, the wheels turning
+    opposite ways, moves it by nothing, where the mean of the odometers would count each
+    wheel's arc); with one wheel, by its arc plus its offset times the heading change, s_c =
+    s_w + d dpsi (the inner wheel of a turn travels less). The heading change enters only then:
+    with two wheels a correction of one wheel's heading (the axle taking a wheel over) would
+    count as travel. A step no wheel covers adds nothing."""
+    both = np.all([v for v, _, _, _ in wheels], axis=0)
+    mean = np.abs(sum(np.where(v, a, 0.0) for v, a, _, _ in wheels)) / len(wheels)
+    alone = np.abs(sum(np.where(v, a + d * _wrap(t), 0.0) for v, a, t, d in wheels))
+    return np.where(both, mean, np.where(np.any([v for v, _, _, _ in wheels], axis=0), alone,
+                                         0.0))
+
+
+def _wrap(a: Any) -> Any:
+    """An angle (rad; a float or an array) wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
